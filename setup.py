@@ -1,0 +1,32 @@
+"""ament_python setup for viewsel_ros (colcon build, or `pip install -e .` into .venv)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "viewsel_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench", "tools"]),
+    package_data={PACKAGE: ["models/*.onnx", "models/NOTICE", "models/*.txt"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
+        (f"share/{PACKAGE}/models", sorted(glob(f"{PACKAGE}/models/*.onnx") + glob(f"{PACKAGE}/models/NOTICE"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="viewsel_ros maintainers",
+    maintainer_email="viewsel@example.com",
+    description="Viewpoint selection for visual failure detection (ROS 2 Jazzy).",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "viewsel = viewsel_ros.cli:main",
+        ],
+    },
+)

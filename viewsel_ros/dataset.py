@@ -1,0 +1,138 @@
+"""The data set: per-trial, per-view CNN features and outcome labels, built by streaming trials.
+
+Images are turned into features as trials arrive (one trial's images at a time), so a recording
+of 20 views × 1000 trials never has to sit in memory as pixels. What stays is, per feature kind,
+a float32 array shaped (m trials, n views, D), the labels, the trial ids and a fingerprint of the
+training data (a hash over every image's bytes and every label), which the model bundle records.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .contract import Trial, ViewsConfig
+from .errors import DataError
+
+Progress = Callable[[int, int, str], None]
+
+#: how many example thumbnails per view the data set keeps for the HTML report
+EXAMPLES_PER_VIEW = 3
+THUMB_SIZE = 160
+
+
+@dataclass
+class Dataset:
+    """Features and labels of m trials seen from n views.
+
+    Attributes:
+        views: view names, in the order of axis 1 of every feature array.
+        trial_ids: (m,) trial ids.
+        labels: (m,) class names.
+        features: {kind: (m, n, D) float32}.
+        fingerprint: sha256 hex over images and labels, in trial order.
+        sources: (m,) the bag each trial came from.
+        examples: {view: [small RGB thumbnails]} of the first few trials, for reports.
+    """
+
+    views: tuple[str, ...]
+    trial_ids: np.ndarray
+    labels: np.ndarray
+    features: dict[str, np.ndarray]
+    fingerprint: str
+    sources: np.ndarray
+    examples: dict[str, list[np.ndarray]] = field(default_factory=dict)
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.labels.tolist())))
+
+    @property
+    def n_trials(self) -> int:
+        return int(self.labels.shape[0])
+
+    def class_counts(self) -> dict[str, int]:
+        return dict(sorted(Counter(self.labels.tolist()).items()))
+
+    def X(self, kind: str) -> np.ndarray:
+        """The (m, n, D) features of ``kind``."""
+        try:
+            return self.features[kind]
+        except KeyError:
+            raise DataError("features", f"feature kind {kind!r} was not extracted",
+                            f"choose one of {sorted(self.features)}") from None
+
+    def require_trainable(self, folds: int | None = None) -> None:
+        """Raise DataError unless there are >= 2 classes (and >= ``folds`` trials per class)."""
+        counts = self.class_counts()
+        if len(counts) < 2:
+            raise DataError("labels", f"need at least 2 outcome classes to learn, found {counts or 'none'}",
+                            "record trials of every outcome (e.g. success and failure)")
+        if folds is not None:
+            small = {c: k for c, k in counts.items() if k < folds}
+            if small:
+                raise DataError("labels", f"{folds}-fold cross-validation needs >= {folds} trials per class, "
+                                f"found {small}", f"record more trials or pass --folds {max(2, min(counts.values()))}")
+
+
+def _thumbnail(img: np.ndarray) -> np.ndarray:
+    import cv2
+
+    h, w = img.shape[:2]
+    s = THUMB_SIZE / max(h, w)
+    if s >= 1:
+        return np.ascontiguousarray(img)
+    return cv2.resize(img, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
+
+
+def build_dataset(trials: Iterable[Trial], config: ViewsConfig, extractor, *, kinds: Sequence[str] | None = None,
+                  total: int | None = None, progress: Progress | None = None) -> Dataset:
+    """Stream trials through the feature extractor into a :class:`Dataset`.
+
+    Args:
+        trials: complete, labelled trials with decoded images (e.g. a ``bags.TrialReader``).
+        config: the views (their order fixes axis 1; their ``roi`` crops are applied).
+        extractor: a ``features.FeatureExtractor``.
+        kinds: feature kinds to keep (default: all the extractor computes).
+        total: number of trials expected, for progress only.
+        progress: called as ``progress(done, total, text)`` after each trial.
+
+    Raises:
+        DataError: no trial at all.
+    """
+    names = config.names
+    rois = [v.roi for v in config.views]
+    ids: list[str] = []
+    labels: list[str] = []
+    sources: list[str] = []
+    chunks: dict[str, list[np.ndarray]] = {}
+    examples: dict[str, list[np.ndarray]] = {n: [] for n in names}
+    digest = hashlib.sha256()
+    for i, trial in enumerate(trials):
+        images = [trial.images[n] for n in names]
+        feats = extractor.extract(images, rois=rois)
+        for kind, arr in feats.items():
+            if kinds is None or kind in kinds:
+                chunks.setdefault(kind, []).append(np.asarray(arr, dtype=np.float32)[None])
+        digest.update(trial.trial_id.encode() + b"\0" + str(trial.label).encode() + b"\0")
+        for img in images:
+            digest.update(hashlib.blake2b(np.ascontiguousarray(img).data, digest_size=16).digest())
+        if len(ids) < EXAMPLES_PER_VIEW:
+            for n, img in zip(names, images):
+                examples[n].append(_thumbnail(img))
+        ids.append(trial.trial_id)
+        labels.append(str(trial.label))
+        sources.append(trial.source)
+        if progress is not None:
+            progress(i + 1, total or 0, trial.trial_id)
+    if not ids:
+        raise DataError("bags", "no complete, labelled trial was found",
+                        "run `viewsel inspect BAG` to see what the recording holds")
+    features = {k: np.concatenate(v, axis=0) for k, v in chunks.items()}
+    return Dataset(views=tuple(names), trial_ids=np.asarray(ids), labels=np.asarray(labels),
+                   features=features, fingerprint=digest.hexdigest(), sources=np.asarray(sources),
+                   examples=examples)
