@@ -1,2 +1,247 @@
-def main():
-    print("stub")
+"""The ``viewsel`` command: argument parsing and progress display only; every verb calls the core.
+
+Verbs: ``inspect``, ``train``, ``evaluate``, ``demo``. Exit status 0 on success, 2 with a
+one-line error (where, problem, fix) on bad input, 130 on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from .errors import ConfigError, ViewselError
+
+log = logging.getLogger("viewsel_ros")
+
+
+class ProgressBar:
+    """A one-line progress display on stderr (a bar on a terminal, sparse lines otherwise)."""
+
+    def __init__(self, label: str, stream=None) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.t0 = time.perf_counter()
+        self._last_pct = -1
+        self._last_t = 0.0
+
+    def __call__(self, done: int, total: int, text: str = "") -> None:
+        now = time.perf_counter()
+        elapsed = now - self.t0
+        if total:
+            pct = int(100 * done / total)
+            eta = elapsed / max(done, 1) * (total - done)
+            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
+            line = f"{self.label} [{bar}] {done}/{total} {elapsed:5.1f}s eta {eta:4.0f}s {text}"
+        else:
+            pct = -1
+            line = f"{self.label} {done} {elapsed:5.1f}s {text}"
+        if self.tty:
+            if now - self._last_t > 0.1 or done == total:
+                self.stream.write("\r" + line[:110].ljust(110))
+                self.stream.flush()
+                self._last_t = now
+        elif (total and pct // 10 != self._last_pct // 10) or (not total and now - self._last_t > 5):
+            self.stream.write(line + "\n")
+            self.stream.flush()
+            self._last_t = now
+        self._last_pct = pct
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _add_data_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("bags", nargs="+", metavar="BAG", help="rosbag2 directories (MCAP or sqlite3) or .mcap files")
+    p.add_argument("--views", metavar="FILE", help="views file (YAML); default: every image topic is a view")
+    p.add_argument("--labels", metavar="CSV", help="sidecar CSV 'trial,label' overriding the outcome topic")
+    p.add_argument("--strict", action="store_true", help="a trial with a missing view or label is an error")
+    p.add_argument("--backbone", default=None, help="CNN backbone (default efficientnet_lite0)")
+    p.add_argument("--cache", metavar="DIR", default=None,
+                   help="feature cache directory (default $VIEWSEL_CACHE or ~/.cache/viewsel_ros/features)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
+    p.add_argument("--folds", type=int, default=10, help="k of k-fold CV (default 10)")
+    p.add_argument("--repeats", type=int, default=10, help="repeats of k-fold CV (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the CV splits and detectors (default 0)")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="viewsel", description=(
+        "Viewpoint selection for visual failure detection: learn from recorded multi-view trials "
+        "which view tells success from failure best, and verify outcomes on the robot."))
+    parser.add_argument("-v", "--verbose", action="store_true", help="log details")
+    sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    p = sub.add_parser("inspect", help="what a recording holds: topics, types, counts, trials, labels, problems")
+    p.add_argument("bags", nargs="+", metavar="BAG")
+    p.add_argument("--views", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+
+    p = sub.add_parser("train", help="train a model bundle from recordings")
+    _add_data_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="bundle directory to write")
+    p.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
+    p.add_argument("--features", default="pooled", help="feature kind: pooled or pyramid (default pooled)")
+    p.add_argument("--detector", default="svm", help="per-view detector (default svm)")
+    p.add_argument("--report", metavar="FILE.json", help="also write the CV report")
+
+    p = sub.add_parser("evaluate", help="cross-validate every view and the selection procedure")
+    _add_data_args(p)
+    p.add_argument("--report", required=True, metavar="FILE.json", help="where to write the JSON report")
+    p.add_argument("--features", default="pooled",
+                   help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
+    p.add_argument("--detector", default="svm", help="per-view detector(s), comma list (default svm)")
+
+    p = sub.add_parser("demo", help="the end-to-end demo on the embedded default data")
+    p.add_argument("--out", default="demo_out", metavar="DIR", help="working directory (default ./demo_out)")
+    p.add_argument("--trials", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0)
+    return parser
+
+
+def _kinds(text: str) -> list[str]:
+    from .features import FEATURE_KINDS
+
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    bad = [k for k in kinds if k not in FEATURE_KINDS]
+    if not kinds or bad:
+        raise ConfigError("--features", f"unknown feature kind(s) {bad or text!r}", f"use {', '.join(FEATURE_KINDS)}")
+    return kinds
+
+
+def _load(args: argparse.Namespace, kinds: list[str]):
+    from .training import LoadOptions, default_cache_dir, load_dataset
+
+    cache = None if args.no_cache else Path(args.cache) if args.cache else default_cache_dir()
+    bar = ProgressBar("features")
+    try:
+        loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
+                                          backbone=args.backbone, kinds=kinds, cache_dir=cache,
+                                          threads=args.threads), progress=bar)
+    finally:
+        bar.close()
+    for w in loaded.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for trial, reason in loaded.dropped:
+        print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
+    ds = loaded.dataset
+    print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
+          f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN)", file=sys.stderr)
+    return loaded
+
+
+def _write_json(path: str | Path, obj: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+def summarize_report(report: dict) -> str:
+    """A few human lines about a report: per detector, the best view and the selection figures."""
+    lines = []
+    reps = report["protocol"]["repeats"]
+    folds = report["protocol"]["folds"]
+    for det, r in report["detectors"].items():
+        lines.append(f"[{det}, {report.get('features', '')} features; {reps}×{folds}-fold CV on the same paired splits]")
+        ranked = sorted(r["per_view"].items(), key=lambda kv: -kv[1]["accuracy"])
+        for v, s in ranked[:5]:
+            lines.append(f"  {v:<24} {100 * s['accuracy']:5.1f} % ± {100 * s['std']:.1f}")
+        if len(ranked) > 5:
+            lines.append(f"  ... {len(ranked) - 5} more views")
+        lines.append(f"  best view {r['best_view']}: {100 * r['best_view_accuracy']:.1f} %   "
+                     f"mean over views (random view): {100 * r['mean_view_accuracy']:.1f} %")
+        lines.append(f"  static selection, nested CV: {100 * r['static']['accuracy']:.1f} %   chosen {r['static']['chosen']}")
+    for kind, per_det in report.get("features_compared", {}).items():
+        for det, f in per_det.items():
+            lines.append(f"  features {kind:<8} {det}: best view {f['best_view']} {100 * f['best_view_accuracy']:.1f} %, "
+                         f"static (nested) {100 * f['static_accuracy']:.1f} %, mean view {100 * f['mean_view_accuracy']:.1f} %")
+    return "\n".join(lines)
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    from .bags import inspect_bags
+    from .contract import ViewsConfig
+
+    config = ViewsConfig.load(args.views) if args.views else None
+    report = inspect_bags(args.bags, config)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(report.to_text())
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from .training import evaluate
+
+    kinds = _kinds(args.features)
+    detectors = [d.strip() for d in args.detector.split(",") if d.strip()]
+    loaded = _load(args, kinds)
+    bar = ProgressBar("cross-validation")
+    try:
+        report = evaluate(loaded, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
+                          kinds=kinds, progress=bar)
+    finally:
+        bar.close()
+    _write_json(args.report, report)
+    print(summarize_report(report))
+    print(f"report written to {args.report}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .training import train
+
+    kinds = _kinds(args.features)
+    if len(kinds) != 1:
+        raise ConfigError("--features", "train takes one feature kind", "pass --features pooled or --features pyramid")
+    loaded = _load(args, kinds)
+    bar = ProgressBar("cross-validation")
+    try:
+        path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
+                             detector=args.detector, force=args.force, progress=bar)
+    finally:
+        bar.close()
+    if args.report:
+        _write_json(args.report, report)
+    print(summarize_report(report))
+    print(f"bundle written to {path}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    return run_demo(Path(args.out), trials=args.trials, seed=args.seed)
+
+
+COMMANDS = {"inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return COMMANDS[args.verb](args)
+    except ViewselError as exc:
+        print(f"viewsel: error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("viewsel: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -183,3 +183,27 @@ class DrawnRig:
         """Sample a trial and render it from every view."""
         state = self.sample_state(label)
         return state, {v.name: self.render(state, v) for v in self.views}
+
+
+def write_drawn_bag(path, trials: int = 40, seed: int = 0, *, views: list[DrawnView] | None = None,
+                    occlusion_rate: float = 0.25, image_format: str = "rgb8", progress=None):
+    """Generate a contract bag of the drawn rig at ``path`` (balanced labels), and its views file.
+
+    Returns:
+        (views config, list of per-trial :class:`DrawnTrialState`).
+    """
+    from ..bags import ContractWriter
+
+    rig = DrawnRig(views, occlusion_rate=occlusion_rate, seed=seed)
+    config = views_config(rig.views)
+    states = []
+    labels = ["success", "failure"] * (trials // 2) + ["success"] * (trials % 2)
+    rig.rng.shuffle(labels)
+    with ContractWriter(path, config, image_format=image_format) as writer:
+        for i, label in enumerate(labels):
+            state, images = rig.trial(label)
+            writer.write_trial(f"trial_{i:04d}", images, label=state.label)
+            states.append(state)
+            if progress is not None:
+                progress(i + 1, trials, f"trial_{i:04d}")
+    return config, states

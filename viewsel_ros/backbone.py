@@ -1,0 +1,434 @@
+"""The ONNX image backbones: registry, model file lookup, checksum, preprocessing, inference.
+
+No ROS and no PyTorch here: the network runs with onnxruntime on the CPU. The shipped model is
+EfficientNet-Lite0 trained on ImageNet (``viewsel_ros/models/efficientnet_lite0.onnx``, made by
+``tools/export_backbone.py``; Apache-2.0, see ``viewsel_ros/models/NOTICE``). One forward pass
+gives three outputs:
+
+* ``logits`` (N, 1000): ImageNet class scores (for sanity checks),
+* ``pooled`` (N, 1280): the global average of the last convolutional map,
+* ``fmap``   (N, 1280, 7, 7): the last convolutional map itself (after ReLU6, so in [0, 6]).
+
+Preprocessing (:meth:`Backbone.preprocess`) follows the official TensorFlow EfficientNet-Lite
+evaluation pipeline: RGB, a centre square of ``input_size / resize_short`` (224/256) of the short
+side, resized to 224x224, then ``x * scale + offset`` = ``x / 127.5 - 1`` (TF uses the practically
+identical ``(x - 127) / 128``). Cropping the centre square of the *source* image first and
+resizing it once is the same as "resize the short side to 256, then take the centre 224x224" up
+to sub-pixel rounding of the crop boundary, and touches fewer pixels. ``cv2.INTER_AREA`` is used
+when shrinking and ``cv2.INTER_LINEAR`` when enlarging.
+
+To add a backbone: export it to ``viewsel_ros/models/``, add one :class:`BackboneSpec` entry to
+:data:`BACKBONES`, and install the file as package data.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+import cv2
+import numpy as np
+
+from viewsel_ros.errors import BackboneError, ConfigError, ImageError
+
+#: Folder of the model files inside the installed Python package.
+PACKAGE_MODELS_DIR = Path(__file__).resolve().parent / "models"
+#: Name of the ament package whose ``share/<name>/models`` also holds the model files.
+AMENT_PACKAGE = "viewsel_ros"
+
+
+@dataclass(frozen=True)
+class BackboneSpec:
+    """Everything needed to find, verify, feed and read one ONNX backbone.
+
+    Attributes:
+        name: registry key, e.g. ``"efficientnet_lite0"``.
+        filename: the ``.onnx`` file name inside ``viewsel_ros/models``.
+        sha256: expected hex sha256 of that file.
+        input_size: side of the square network input in pixels.
+        resize_short: the short side the image is (conceptually) resized to before the centre
+            crop of ``input_size``; the centre crop covers ``input_size / resize_short`` of the
+            short side.
+        scale: multiplier applied to the uint8 pixel values.
+        offset: added after scaling (``x * scale + offset``).
+        pooled_dim: length of the ``pooled`` output.
+        fmap_channels: channels of the ``fmap`` output.
+        fmap_size: spatial side of the ``fmap`` output.
+        num_classes: length of the ``logits`` output.
+        license: licence note of the weights (full text: ``viewsel_ros/models/NOTICE``).
+        input_name: name of the ONNX input.
+        output_names: names of the ONNX outputs: logits, pooled, fmap.
+    """
+
+    name: str
+    filename: str
+    sha256: str
+    input_size: int = 224
+    resize_short: int = 256
+    scale: float = 1.0 / 127.5
+    offset: float = -1.0
+    pooled_dim: int = 1280
+    fmap_channels: int = 1280
+    fmap_size: int = 7
+    num_classes: int = 1000
+    license: str = ""
+    input_name: str = "image"
+    output_names: tuple[str, str, str] = ("logits", "pooled", "fmap")
+
+
+#: All known backbones by name. A second backbone is one more entry here.
+BACKBONES: dict[str, BackboneSpec] = {
+    "efficientnet_lite0": BackboneSpec(
+        name="efficientnet_lite0",
+        filename="efficientnet_lite0.onnx",
+        sha256="503289d899202027aaea8d3998e12f720b9d60889bb8e32b79264b64c8d1d94c",
+        license=(
+            "Apache-2.0: efficientnet-lite0-pytorch-model 0.1.0, Copyright (c) 2020 ML Illustrated, "
+            "converted from TensorFlow's official EfficientNet-Lite0; see viewsel_ros/models/NOTICE"
+        ),
+    ),
+}
+
+#: The backbone used when none is named.
+DEFAULT_BACKBONE = "efficientnet_lite0"
+
+
+def get_spec(name: str) -> BackboneSpec:
+    """Look a backbone up by name.
+
+    Args:
+        name: a key of :data:`BACKBONES`.
+
+    Returns:
+        Its :class:`BackboneSpec`.
+
+    Raises:
+        ConfigError: the name is unknown; the message lists the known names.
+    """
+    try:
+        return BACKBONES[name]
+    except (KeyError, TypeError):
+        known = ", ".join(sorted(BACKBONES))
+        raise ConfigError(
+            "backbone", f"unknown backbone {name!r}", f"use one of: {known}"
+        ) from None
+
+
+def _ament_models_dir() -> tuple[Path | None, str]:
+    """Return (``share/viewsel_ros/models`` or None, a note on why it is not available)."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+    except ImportError:
+        return None, "ament_index_python is not importable"
+    try:
+        share = get_package_share_directory(AMENT_PACKAGE)
+    except Exception as exc:  # PackageNotFoundError, or OSError without AMENT_PREFIX_PATH
+        return None, f"no ament share directory ({exc})"
+    return Path(share) / "models", ""
+
+
+def locate_model_file(spec: BackboneSpec) -> Path:
+    """Find the ONNX file of a backbone.
+
+    Looks in the Python package directory ``viewsel_ros/models/`` first, then in the ament share
+    directory ``share/viewsel_ros/models/`` (colcon installs the file there as data too).
+
+    Args:
+        spec: the backbone.
+
+    Returns:
+        The path of the first existing file.
+
+    Raises:
+        BackboneError: the file is in none of the places; the message names all of them.
+    """
+    searched = [str(PACKAGE_MODELS_DIR / spec.filename)]
+    candidate = PACKAGE_MODELS_DIR / spec.filename
+    if candidate.is_file():
+        return candidate
+    share_dir, note = _ament_models_dir()
+    if share_dir is not None:
+        candidate = share_dir / spec.filename
+        searched.append(str(candidate))
+        if candidate.is_file():
+            return candidate
+    else:
+        searched.append(f"share/{AMENT_PACKAGE}/models/{spec.filename} ({note})")
+    raise BackboneError(
+        spec.filename,
+        f"model file of backbone {spec.name!r} not found; searched: " + "; ".join(searched),
+        "reinstall viewsel_ros (the file is package data), or regenerate it with "
+        "tools/export_backbone.py into viewsel_ros/models/",
+    )
+
+
+def sha256_file(path: str | os.PathLike[str]) -> str:
+    """Hex sha256 of a file, read in 1 MiB chunks.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The lower-case hex digest.
+
+    Raises:
+        OSError: the file cannot be read.
+    """
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+class Backbone:
+    """An onnxruntime session of one backbone, with its preprocessing.
+
+    Args:
+        spec: the backbone (default: ``BACKBONES[DEFAULT_BACKBONE]``); a name is accepted too.
+        threads: onnxruntime intra-op threads (inter-op threads are 1).
+        verify: check the file's sha256 against ``spec.sha256`` before loading.
+        path: use this ONNX file instead of looking it up with :func:`locate_model_file`.
+
+    Raises:
+        ConfigError: ``threads`` is not a positive integer or the backbone name is unknown.
+        BackboneError: the file is missing, its checksum is wrong, onnxruntime cannot load it,
+            or its inputs/outputs do not match the spec.
+    """
+
+    def __init__(
+        self,
+        spec: BackboneSpec | str | None = None,
+        threads: int = 2,
+        verify: bool = True,
+        *,
+        path: str | os.PathLike[str] | None = None,
+    ) -> None:
+        if spec is None:
+            spec = BACKBONES[DEFAULT_BACKBONE]
+        elif isinstance(spec, str):
+            spec = get_spec(spec)
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ConfigError("backbone threads", f"must be a positive integer, got {threads!r}",
+                              "pass threads=1 or more")
+        self._spec = spec
+        self._path = Path(path) if path is not None else locate_model_file(spec)
+        try:
+            data = self._path.read_bytes()
+        except OSError as exc:
+            raise BackboneError(str(self._path), f"cannot read the model file: {exc.strerror or exc}",
+                                "check the path and its permissions, or reinstall viewsel_ros") from None
+        self._sha256 = hashlib.sha256(data).hexdigest()
+        if verify and self._sha256 != spec.sha256:
+            raise BackboneError(
+                str(self._path),
+                f"checksum mismatch for backbone {spec.name!r}: expected sha256 {spec.sha256}, "
+                f"got {self._sha256}",
+                "reinstall viewsel_ros to restore the shipped file, or, if you re-exported it on "
+                "purpose, rerun tools/export_backbone.py and put the printed sha256 into "
+                "BACKBONES in viewsel_ros/backbone.py",
+            )
+        self._session = self._load_session(data, int(threads))
+        self._check_io()
+        self._input_name = spec.input_name
+        self._output_names = list(spec.output_names)
+
+    # -- loading ------------------------------------------------------------------------------
+
+    def _load_session(self, data: bytes, threads: int):
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.log_severity_level = 3
+        try:
+            return ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise BackboneError(
+                str(self._path),
+                f"onnxruntime cannot load the model of backbone {self._spec.name!r}: {first}",
+                "the file is corrupt or not an ONNX model: reinstall viewsel_ros or rerun "
+                "tools/export_backbone.py",
+            ) from None
+
+    def _check_io(self) -> None:
+        spec = self._spec
+        inputs = [i.name for i in self._session.get_inputs()]
+        outputs = {o.name: o.shape for o in self._session.get_outputs()}
+        missing = [n for n in spec.output_names if n not in outputs]
+        if inputs != [spec.input_name] or missing:
+            raise BackboneError(
+                str(self._path),
+                f"model inputs {inputs} / outputs {sorted(outputs)} do not match backbone "
+                f"{spec.name!r} (expects input {spec.input_name!r}, outputs {list(spec.output_names)})",
+                "export the model with tools/export_backbone.py or fix the BackboneSpec",
+            )
+
+    # -- properties ---------------------------------------------------------------------------
+
+    @property
+    def spec(self) -> BackboneSpec:
+        """The :class:`BackboneSpec` of this backbone."""
+        return self._spec
+
+    @property
+    def sha256(self) -> str:
+        """Hex sha256 of the loaded model file (as computed at load time)."""
+        return self._sha256
+
+    @property
+    def path(self) -> Path:
+        """The ONNX file that was loaded."""
+        return self._path
+
+    # -- preprocessing ------------------------------------------------------------------------
+
+    def empty_batch(self, n: int) -> np.ndarray:
+        """A new uninitialised input batch buffer.
+
+        Args:
+            n: batch size.
+
+        Returns:
+            A C-contiguous float32 array of shape (n, 3, input_size, input_size).
+        """
+        s = self._spec.input_size
+        return np.empty((int(n), 3, s, s), dtype=np.float32)
+
+    def crop_box(self, height: int, width: int) -> tuple[int, int, int]:
+        """The centre square of the source image that becomes the network input.
+
+        Args:
+            height: image height in pixels.
+            width: image width in pixels.
+
+        Returns:
+            ``(y0, x0, side)``: the square ``[y0:y0+side, x0:x0+side]``.
+        """
+        spec = self._spec
+        short = min(height, width)
+        side = max(1, int(round(short * spec.input_size / spec.resize_short)))
+        side = min(side, short)
+        return (height - side) // 2, (width - side) // 2, side
+
+    def preprocess_into(self, rgb: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Preprocess one image into a slot of a batch buffer, without other float copies.
+
+        The centre square is cut out of the uint8 image as a view, resized once with OpenCV to
+        ``input_size`` (uint8), and written transposed to CHW and scaled straight into ``out``.
+
+        Args:
+            rgb: uint8 image, shape (H, W, 3), RGB.
+            out: float32 array of shape (3, input_size, input_size), e.g. ``batch[i]``.
+
+        Returns:
+            ``out``.
+
+        Raises:
+            ImageError: ``rgb`` is not a non-empty uint8 (H, W, 3) array.
+            ValueError: ``out`` has the wrong shape or dtype (a programming error).
+        """
+        spec = self._spec
+        size = spec.input_size
+        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+            desc = (f"{rgb.dtype} array of shape {rgb.shape}" if isinstance(rgb, np.ndarray)
+                    else type(rgb).__name__)
+            raise ImageError("backbone input image", f"expected a uint8 (H, W, 3) RGB array, got {desc}",
+                             "convert the image with viewsel_ros.images before feature extraction")
+        height, width = rgb.shape[:2]
+        if height == 0 or width == 0:
+            raise ImageError("backbone input image", f"image is empty ({height}x{width})",
+                             "check the recording or the region of interest")
+        if out.shape != (3, size, size) or out.dtype != np.float32:
+            raise ValueError(f"out must be float32 (3, {size}, {size}), got {out.dtype} {out.shape}")
+        y0, x0, side = self.crop_box(height, width)
+        square = rgb[y0:y0 + side, x0:x0 + side]
+        if side != size:
+            interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
+            square = cv2.resize(square, (size, size), interpolation=interp)
+        # uint8 HWC -> float32 CHW, scaled: one pass through the transposed view, one in place.
+        np.multiply(square.transpose(2, 0, 1), np.float32(spec.scale), out=out, casting="unsafe")
+        out += np.float32(spec.offset)
+        return out
+
+    def preprocess(self, rgb: np.ndarray) -> np.ndarray:
+        """Preprocess one image into a new network input.
+
+        Args:
+            rgb: uint8 image, shape (H, W, 3), RGB.
+
+        Returns:
+            float32 array of shape (3, input_size, input_size), values in [offset, 255*scale+offset].
+
+        Raises:
+            ImageError: ``rgb`` is not a non-empty uint8 (H, W, 3) array.
+        """
+        return self.preprocess_into(rgb, self.empty_batch(1)[0])
+
+    # -- inference ----------------------------------------------------------------------------
+
+    def run(self, batch: np.ndarray) -> dict[str, np.ndarray]:
+        """Run the network on a preprocessed batch.
+
+        Args:
+            batch: float32 array of shape (N, 3, input_size, input_size), N >= 1.
+
+        Returns:
+            ``{"logits": (N, num_classes), "pooled": (N, pooled_dim),
+            "fmap": (N, fmap_channels, fmap_size, fmap_size)}``, float32.
+
+        Raises:
+            ValueError: the batch has the wrong shape or dtype (a programming error).
+            BackboneError: onnxruntime fails while running.
+        """
+        size = self._spec.input_size
+        if (not isinstance(batch, np.ndarray) or batch.dtype != np.float32 or batch.ndim != 4
+                or batch.shape[1:] != (3, size, size) or batch.shape[0] < 1):
+            desc = f"{batch.dtype} {batch.shape}" if isinstance(batch, np.ndarray) else type(batch).__name__
+            raise ValueError(f"batch must be float32 (N>=1, 3, {size}, {size}), got {desc}")
+        if not batch.flags.c_contiguous:
+            batch = np.ascontiguousarray(batch)
+        try:
+            values = self._session.run(self._output_names, {self._input_name: batch})
+        except Exception as exc:
+            raise BackboneError(str(self._path), f"inference failed: {exc}",
+                                "check the model file (tools/export_backbone.py) and the input") from None
+        return dict(zip(("logits", "pooled", "fmap"), values))
+
+    def __repr__(self) -> str:
+        return f"Backbone({self._spec.name!r}, path={str(self._path)!r}, sha256={self._sha256[:12]}...)"
+
+
+def top_k(logits: np.ndarray, k: int = 5) -> np.ndarray:
+    """Indices of the ``k`` largest logits, best first.
+
+    Args:
+        logits: (num_classes,) or (N, num_classes).
+        k: how many.
+
+    Returns:
+        int array of shape (k,) or (N, k).
+    """
+    logits = np.asarray(logits)
+    part = np.argpartition(-logits, k - 1, axis=-1)[..., :k]
+    order = np.take_along_axis(-logits, part, axis=-1).argsort(axis=-1, kind="stable")
+    return np.take_along_axis(part, order, axis=-1)
+
+
+__all__ = [
+    "AMENT_PACKAGE",
+    "BACKBONES",
+    "DEFAULT_BACKBONE",
+    "PACKAGE_MODELS_DIR",
+    "Backbone",
+    "BackboneSpec",
+    "get_spec",
+    "locate_model_file",
+    "sha256_file",
+    "top_k",
+]

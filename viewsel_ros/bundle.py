@@ -1,0 +1,332 @@
+"""The model bundle: a trained verifier on disk, and the runtime object a node calls.
+
+A bundle is a directory with two files:
+
+* ``manifest.yaml`` — schema version, the views (names, topics, poses), classes and success
+  class, the backbone (name, sha256, preprocessing), the feature kind, the detector type and
+  hyper-parameters, the selection result (static ranking and, later, the active IOV), and a
+  training summary (trial and class counts, cross-validation figures, a fingerprint of the
+  training data), plus the sha256 of ``weights.npz``;
+* ``weights.npz`` — every learned number as a plain array (``allow_pickle=False``): per view the
+  scaler and the SVM weights and calibration.
+
+Loading validates every field and refuses a bundle whose schema version, backbone checksum,
+weights checksum or array shapes do not match, naming the field and the fix. Classifying from a
+bundle (:class:`VerifierModel`) needs only numpy and onnxruntime.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import shutil
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .contract import ViewsConfig
+from .errors import BundleError, ViewselError
+
+SCHEMA = "viewsel.bundle/1"
+MANIFEST = "manifest.yaml"
+WEIGHTS = "weights.npz"
+MODES = ("static", "active", "active+fallback")
+
+
+def sha256_bytes_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class Bundle:
+    """A trained model, in memory.
+
+    Attributes:
+        views: the views file the model was trained with (names, topics, poses, rois).
+        classes: outcome classes, sorted.
+        backbone: {name, sha256, ...} of the CNN the features came from.
+        feature_kind: ``pooled`` or ``pyramid``.
+        detector: {type, params} of the per-view detectors.
+        detectors: {view name: arrays of the fitted detector (see ``detectors.SVMDetector.to_arrays``)}.
+        selection: {mode, ranking: [view, ...], scores: {view: accuracy}, best_view, ...}.
+        training: summary (trials, class_counts, fingerprint, cv figures).
+        extra_arrays: further named arrays (e.g. the active selector's SVMs), saved as they are.
+    """
+
+    views: ViewsConfig
+    classes: tuple[str, ...]
+    backbone: dict[str, Any]
+    feature_kind: str
+    detector: dict[str, Any]
+    detectors: dict[str, dict[str, np.ndarray]]
+    selection: dict[str, Any]
+    training: dict[str, Any] = field(default_factory=dict)
+    extra_arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    created: str = ""
+
+    @property
+    def success_class(self) -> str:
+        return self.views.success_class
+
+    # --------------------------------------------------------------------- save
+    def manifest(self, weights_sha256: str) -> dict[str, Any]:
+        return {
+            "schema": SCHEMA,
+            "created": self.created or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "classes": list(self.classes),
+            "success_class": self.success_class,
+            "views": self.views.to_dict(),
+            "backbone": dict(self.backbone),
+            "features": self.feature_kind,
+            "detector": dict(self.detector),
+            "selection": _plain(self.selection),
+            "training": _plain(self.training),
+            "weights": {"file": WEIGHTS, "sha256": weights_sha256},
+        }
+
+    def save(self, directory: str | Path, *, overwrite: bool = False) -> Path:
+        """Write the bundle atomically: into a temporary sibling, renamed when complete.
+
+        Raises:
+            BundleError: ``directory`` exists and is not a bundle (never overwritten), or exists
+                and ``overwrite`` is false.
+        """
+        directory = Path(directory)
+        if directory.exists():
+            if not overwrite:
+                raise BundleError(str(directory), "already exists", "choose another --out or pass --force")
+            if not (directory / MANIFEST).is_file():
+                raise BundleError(str(directory), "exists and is not a viewsel bundle; refusing to replace it",
+                                  "choose another --out")
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{directory.name}.", dir=directory.parent))
+        try:
+            arrays: dict[str, np.ndarray] = {}
+            for view, arrs in self.detectors.items():
+                for key, value in arrs.items():
+                    arrays[f"detector/{view}/{key}"] = np.asarray(value)
+            for key, value in self.extra_arrays.items():
+                arrays[f"extra/{key}"] = np.asarray(value)
+            for key, value in arrays.items():
+                if value.dtype == object:
+                    raise BundleError(key, "is an object array, which cannot be stored without pickle",
+                                      "store plain numeric or string arrays")
+            np.savez(tmp / WEIGHTS, **arrays)
+            manifest = self.manifest(sha256_bytes_of(tmp / WEIGHTS))
+            (tmp / MANIFEST).write_text(yaml.safe_dump(manifest, sort_keys=False), encoding="utf-8")
+            if directory.exists():
+                shutil.rmtree(directory)
+            tmp.replace(directory)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return directory
+
+    # --------------------------------------------------------------------- load
+    @classmethod
+    def load(cls, directory: str | Path) -> Bundle:
+        """Read and validate a bundle (see the module docstring for what is checked).
+
+        Raises:
+            BundleError: naming the file, the field and the fix.
+        """
+        directory = Path(directory)
+        mpath, wpath = directory / MANIFEST, directory / WEIGHTS
+        if not directory.is_dir():
+            raise BundleError(str(directory), "model bundle directory not found",
+                              "train one with `viewsel train ... --out DIR` and pass that DIR")
+        for p in (mpath, wpath):
+            if not p.is_file():
+                raise BundleError(str(p), "missing from the bundle", "retrain with `viewsel train`")
+        try:
+            m = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
+            raise BundleError(str(mpath), f"not valid YAML ({str(exc).splitlines()[0]})",
+                              "the bundle is damaged: retrain with `viewsel train`") from None
+        where = str(mpath)
+        if not isinstance(m, Mapping):
+            raise BundleError(where, "is not a mapping", "retrain with `viewsel train`")
+        if m.get("schema") != SCHEMA:
+            raise BundleError(f"{where}: schema", f"is {m.get('schema')!r}, this viewsel_ros reads {SCHEMA!r}",
+                              "retrain the bundle with this version of viewsel_ros")
+        for key in ("classes", "views", "backbone", "features", "detector", "selection", "weights"):
+            if key not in m:
+                raise BundleError(f"{where}: {key}", "is missing", "retrain with `viewsel train`")
+        try:
+            views = ViewsConfig.from_dict(m["views"], source=f"{where}: views")
+        except ViewselError as exc:
+            raise BundleError(exc.where, exc.problem, "retrain with `viewsel train`") from None
+        classes = m["classes"]
+        if (not isinstance(classes, list) or len(classes) < 2 or not all(isinstance(c, str) for c in classes)
+                or sorted(set(classes)) != classes):
+            raise BundleError(f"{where}: classes", f"must be a sorted list of >= 2 distinct names, got {classes!r}",
+                              "retrain with `viewsel train`")
+        if m.get("success_class") != views.success_class:
+            raise BundleError(f"{where}: success_class", f"{m.get('success_class')!r} differs from the views' "
+                              f"{views.success_class!r}", "retrain with `viewsel train`")
+        weights = m["weights"]
+        if not isinstance(weights, Mapping) or weights.get("file") != WEIGHTS:
+            raise BundleError(f"{where}: weights", f"must name {WEIGHTS}", "retrain with `viewsel train`")
+        actual = sha256_bytes_of(wpath)
+        if weights.get("sha256") != actual:
+            raise BundleError(str(wpath), f"sha256 {actual[:16]}… does not match the manifest's "
+                              f"{str(weights.get('sha256'))[:16]}…: the weights were changed or damaged",
+                              "restore the bundle from its source or retrain with `viewsel train`")
+        backbone = m["backbone"]
+        if not isinstance(backbone, Mapping) or not isinstance(backbone.get("name"), str) \
+                or not isinstance(backbone.get("sha256"), str):
+            raise BundleError(f"{where}: backbone", "must give name and sha256", "retrain with `viewsel train`")
+        from .backbone import get_spec
+
+        try:
+            spec = get_spec(backbone["name"])
+        except ViewselError as exc:
+            raise BundleError(f"{where}: backbone.name", exc.problem,
+                              "install the viewsel_ros version the bundle was trained with, or retrain") from None
+        if spec.sha256 != backbone["sha256"]:
+            raise BundleError(f"{where}: backbone.sha256", f"the bundle was trained on backbone "
+                              f"{backbone['name']} with sha256 {backbone['sha256'][:16]}…, this install has "
+                              f"{spec.sha256[:16]}…", "retrain the bundle with this install's backbone")
+        kind = m["features"]
+        from .features import FEATURE_KINDS
+
+        if kind not in FEATURE_KINDS:
+            raise BundleError(f"{where}: features", f"unknown feature kind {kind!r}", f"one of {FEATURE_KINDS}")
+        detector = m["detector"]
+        if not isinstance(detector, Mapping) or detector.get("type") not in DETECTOR_TYPES:
+            raise BundleError(f"{where}: detector", f"unknown detector {detector!r}", f"one of {DETECTOR_TYPES}")
+        selection = m["selection"]
+        if not isinstance(selection, Mapping) or selection.get("mode") not in MODES:
+            raise BundleError(f"{where}: selection.mode", f"must be one of {MODES}, got "
+                              f"{selection.get('mode') if isinstance(selection, Mapping) else selection!r}",
+                              "retrain with `viewsel train`")
+        ranking = selection.get("ranking")
+        if not isinstance(ranking, list) or sorted(ranking) != sorted(views.names):
+            raise BundleError(f"{where}: selection.ranking", "must list every view once", "retrain with `viewsel train`")
+        try:
+            with np.load(wpath, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except (ValueError, OSError) as exc:
+            raise BundleError(str(wpath), f"cannot be read without pickle ({exc})", "retrain with `viewsel train`") from None
+        detectors: dict[str, dict[str, np.ndarray]] = {}
+        extra: dict[str, np.ndarray] = {}
+        for key, value in arrays.items():
+            head, _, rest = key.partition("/")
+            if head == "detector":
+                view, _, name = rest.partition("/")
+                detectors.setdefault(view, {})[name] = value
+            elif head == "extra":
+                extra[rest] = value
+        dim = spec.feature_dim(kind)
+        for view in views.names:
+            if view not in detectors:
+                raise BundleError(f"{wpath}: detector/{view}", "is missing", "retrain with `viewsel train`")
+            detector_class(detector["type"]).check_arrays(detectors[view], classes, dim, f"{wpath}: detector/{view}")
+        return cls(views=views, classes=tuple(classes), backbone=dict(backbone), feature_kind=kind,
+                   detector=dict(detector), detectors=detectors, selection=dict(selection),
+                   training=dict(m.get("training") or {}), extra_arrays=extra, created=str(m.get("created", "")))
+
+
+def _plain(obj: Any) -> Any:
+    """Turn numpy scalars/arrays and tuples into YAML-safe builtins."""
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+DETECTOR_TYPES = ("svm",)
+
+
+def detector_class(name: str) -> Any:
+    """The detector class stored under ``name`` in a manifest (imported only when needed)."""
+    if name == "svm":
+        from .detectors import SVMDetector
+
+        return SVMDetector
+    raise BundleError("detector.type", f"unknown detector {name!r}", f"one of {DETECTOR_TYPES}")
+
+
+# ------------------------------------------------------------------------- runtime
+@dataclass(frozen=True)
+class Outcome:
+    """What one view's detector says about one image."""
+
+    view: str
+    outcome: str
+    confidence: float
+    probabilities: dict[str, float]
+
+    @property
+    def is_success(self) -> bool:
+        return self.outcome == "success"
+
+
+@dataclass(frozen=True)
+class RankedView:
+    view: str
+    score: float
+
+
+class VerifierModel:
+    """The runtime face of a bundle: what the verifier node calls (no ROS inside).
+
+    Args:
+        bundle: a loaded :class:`Bundle` (or a path to one).
+        threads: onnxruntime intra-op threads.
+    """
+
+    def __init__(self, bundle: Bundle | str | Path, threads: int = 2) -> None:
+        from .backbone import Backbone, get_spec
+        from .features import FeatureExtractor
+
+        self.bundle = bundle if isinstance(bundle, Bundle) else Bundle.load(bundle)
+        self.backbone = Backbone(get_spec(self.bundle.backbone["name"]), threads=threads)
+        self.extractor = FeatureExtractor(self.backbone, kinds=(self.bundle.feature_kind,))
+        kind = detector_class(self.bundle.detector["type"])
+        self._detectors = {v: kind.from_arrays(a) for v, a in self.bundle.detectors.items()}
+        self._rois = {v.name: v.roi for v in self.bundle.views.views}
+
+    @property
+    def mode(self) -> str:
+        return str(self.bundle.selection["mode"])
+
+    @property
+    def views(self) -> list[str]:
+        return self.bundle.views.names
+
+    def features(self, view: str, image: np.ndarray) -> np.ndarray:
+        """The (D,) feature vector of ``image`` as seen by ``view`` (its roi applied)."""
+        if view not in self._rois:
+            raise BundleError("view", f"{view!r} is not a view of this model", f"one of {self.views}")
+        out = self.extractor.extract([image], rois=[self._rois[view]])
+        return out[self.bundle.feature_kind][0]
+
+    def classify(self, view: str, image: np.ndarray) -> Outcome:
+        """Judge the outcome from ``view``'s image: class, calibrated confidence, probabilities."""
+        x = self.features(view, image)[None]
+        det = self._detectors[view]
+        proba = det.predict_proba(x)[0]
+        k = int(np.argmax(proba))
+        classes = [str(c) for c in det.classes_]
+        return Outcome(view=view, outcome=classes[k], confidence=float(proba[k]),
+                       probabilities={c: float(p) for c, p in zip(classes, proba)})
+
+    def rank_views(self, iov_image: np.ndarray | None = None) -> list[RankedView]:
+        """Views best first. A static bundle ranks by cross-validated accuracy (no image needed)."""
+        scores = self.bundle.selection.get("scores", {})
+        return [RankedView(v, float(scores.get(v, 0.0))) for v in self.bundle.selection["ranking"]]
