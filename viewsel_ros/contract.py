@@ -339,7 +339,7 @@ class Trial(Generic[T]):
 class TrialSegmenter(Generic[T]):
     """The contract's segmentation rule as a state machine (no I/O, no ROS).
 
-    Feed it the messages of a recording in time order; it yields each trial when the next
+    Feed it the messages of a recording in log (recording) time order; it yields each trial when the next
     trigger (or :meth:`finish`) closes it. Within a trial, a later image of a view replaces
     an earlier one ("the last image of each view after the trigger"); images and outcomes
     before the first trigger belong to no trial and are counted in ``orphans``.
@@ -376,9 +376,10 @@ class TrialSegmenter(Generic[T]):
         if self._current is None:
             self.orphan_outcomes += 1
             return
+        label = label.strip()
         if self._current.label is not None and self._current.label != label:
             self.relabelled.append(self._current.trial_id)
-        self._current.label = label.strip()
+        self._current.label = label
 
     def finish(self) -> Iterator[Trial[T]]:
         """End of the recording: yields the open trial, if any."""
