@@ -14,8 +14,8 @@ evaluation pipeline: RGB, a centre square of ``input_size / resize_short`` (224/
 side, resized to 224x224, then ``x * scale + offset`` = ``x / 127.5 - 1`` (TF uses the practically
 identical ``(x - 127) / 128``). Cropping the centre square of the *source* image first and
 resizing it once is the same as "resize the short side to 256, then take the centre 224x224" up
-to sub-pixel rounding of the crop boundary, and touches fewer pixels. ``cv2.INTER_AREA`` is used
-when shrinking and ``cv2.INTER_LINEAR`` when enlarging.
+to sub-pixel rounding of the crop boundary, and touches fewer pixels. Shrinking averages areas
+(see :func:`resize_square` for the fast two-step form), enlarging is ``cv2.INTER_LINEAR``.
 
 To add a backbone: export it to ``viewsel_ros/models/``, add one :class:`BackboneSpec` entry to
 :data:`BACKBONES`, and install the file as package data.
@@ -182,6 +182,35 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
     return digest.hexdigest()
 
 
+def resize_square(square: np.ndarray, size: int) -> np.ndarray:
+    """Resize a square uint8 image to ``size`` x ``size`` the way the backbones expect.
+
+    Enlarging uses ``cv2.INTER_LINEAR``. Shrinking is area averaging (``cv2.INTER_AREA``), done
+    in two cheap steps: a linear resample to ``k * size`` with ``k = max(2, side // size)``, then
+    OpenCV's exact integer ``k x k`` box average (its fast INTER_AREA path). A direct INTER_AREA
+    at a non-integer ratio is 2.7x slower at 640x480 (0.70 vs 0.26 ms) and 4x slower at 1280x720;
+    the two-step result differs from it by 0.1-0.4 grey levels on average and gives pooled
+    features with cosine similarity >= 0.9994 to it (measured on the scikit-image test images).
+    Integer ratios go straight to the exact box average.
+
+    Args:
+        square: uint8 (side, side, 3) image (a view is fine).
+        size: output side.
+
+    Returns:
+        uint8 (size, size, 3) image (``square`` itself when ``side == size``).
+    """
+    side = square.shape[0]
+    if side == size:
+        return square
+    if side < size:
+        return cv2.resize(square, (size, size), interpolation=cv2.INTER_LINEAR)
+    k = max(2, side // size)
+    if side != k * size:
+        square = cv2.resize(square, (k * size, k * size), interpolation=cv2.INTER_LINEAR)
+    return cv2.resize(square, (size, size), interpolation=cv2.INTER_AREA)
+
+
 class Backbone:
     """An onnxruntime session of one backbone, with its preprocessing.
 
@@ -245,6 +274,9 @@ class Backbone:
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         opts.log_severity_level = 3
+        # No busy-waiting of the worker threads between runs: it would take a core away from the
+        # preprocessing (and from the rest of a ROS process) and gives no measurable speed-up.
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             return ort.InferenceSession(data, sess_options=opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
@@ -319,8 +351,9 @@ class Backbone:
     def preprocess_into(self, rgb: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Preprocess one image into a slot of a batch buffer, without other float copies.
 
-        The centre square is cut out of the uint8 image as a view, resized once with OpenCV to
-        ``input_size`` (uint8), and written transposed to CHW and scaled straight into ``out``.
+        The centre square is cut out of the uint8 image as a view, resized with
+        :func:`resize_square` to ``input_size`` (uint8), and written transposed to CHW and scaled
+        straight into ``out``.
 
         Args:
             rgb: uint8 image, shape (H, W, 3), RGB.
@@ -347,10 +380,7 @@ class Backbone:
         if out.shape != (3, size, size) or out.dtype != np.float32:
             raise ValueError(f"out must be float32 (3, {size}, {size}), got {out.dtype} {out.shape}")
         y0, x0, side = self.crop_box(height, width)
-        square = rgb[y0:y0 + side, x0:x0 + side]
-        if side != size:
-            interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
-            square = cv2.resize(square, (size, size), interpolation=interp)
+        square = resize_square(rgb[y0:y0 + side, x0:x0 + side], size)
         # uint8 HWC -> float32 CHW, scaled: one pass through the transposed view, one in place.
         np.multiply(square.transpose(2, 0, 1), np.float32(spec.scale), out=out, casting="unsafe")
         out += np.float32(spec.offset)
@@ -429,6 +459,7 @@ __all__ = [
     "BackboneSpec",
     "get_spec",
     "locate_model_file",
+    "resize_square",
     "sha256_file",
     "top_k",
 ]

@@ -197,7 +197,7 @@ class Bundle:
                               f"{backbone['name']} with sha256 {backbone['sha256'][:16]}…, this install has "
                               f"{spec.sha256[:16]}…", "retrain the bundle with this install's backbone")
         kind = m["features"]
-        from .features import FEATURE_KINDS
+        from .features import FEATURE_KINDS, feature_dims
 
         if kind not in FEATURE_KINDS:
             raise BundleError(f"{where}: features", f"unknown feature kind {kind!r}", f"one of {FEATURE_KINDS}")
@@ -226,7 +226,7 @@ class Bundle:
                 detectors.setdefault(view, {})[name] = value
             elif head == "extra":
                 extra[rest] = value
-        dim = spec.feature_dim(kind)
+        dim = feature_dims(spec)[kind]
         for view in views.names:
             if view not in detectors:
                 raise BundleError(f"{wpath}: detector/{view}", "is missing", "retrain with `viewsel train`")

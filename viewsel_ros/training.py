@@ -67,7 +67,7 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
         ViewselError: any contract, bag, image or backbone problem (see those modules).
     """
     from .backbone import DEFAULT_BACKBONE, Backbone, get_spec
-    from .bags import TrialReader, inspect_bags
+    from .bags import TrialReader
     from .features import FeatureExtractor
 
     t0 = time.perf_counter()
@@ -77,17 +77,10 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
     extractor = FeatureExtractor(backbone, kinds=tuple(opts.kinds), cache_dir=opts.cache_dir)
     reader = TrialReader(list(opts.bags), config, labels=labels, strict=opts.strict)
     config = reader.config
-    total = _count_trials(opts.bags, config)
+    total = reader.expected_trials
     dataset = build_dataset(reader, config, extractor, kinds=opts.kinds, total=total, progress=progress)
     return Loaded(config=config, dataset=dataset, dropped=list(reader.dropped), warnings=list(reader.warnings),
                   backbone=backbone, extractor=extractor, seconds=time.perf_counter() - t0)
-
-
-def _count_trials(bags: Sequence[str | Path], config: ViewsConfig) -> int:
-    """Trigger count over all bags, from the bag index (no message is read)."""
-    from .bags import count_messages
-
-    return sum(count_messages(b, config.trigger_topic) for b in bags)
 
 
 def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
