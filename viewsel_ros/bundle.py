@@ -320,10 +320,12 @@ class VerifierModel:
         """Judge the outcome from ``view``'s image: class, calibrated confidence, probabilities."""
         x = self.features(view, image)[None]
         det = self._detectors[view]
+        # the outcome is the SVM's decision (what cross-validation scored); the calibrated
+        # probability of that class is its confidence
+        outcome = str(det.predict(x)[0])
         proba = det.predict_proba(x)[0]
-        k = int(np.argmax(proba))
         classes = [str(c) for c in det.classes_]
-        return Outcome(view=view, outcome=classes[k], confidence=float(proba[k]),
+        return Outcome(view=view, outcome=outcome, confidence=float(proba[classes.index(outcome)]),
                        probabilities={c: float(p) for c, p in zip(classes, proba)})
 
     def rank_views(self, iov_image: np.ndarray | None = None) -> list[RankedView]:

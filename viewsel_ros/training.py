@@ -104,7 +104,7 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     per_kind: dict[str, dict[str, Any]] = {}
     for kind in kinds:
         per_kind[kind] = {d: evaluate_static(ds.X(kind), ds.labels, list(ds.views), splits, detector=d,
-                                             progress=progress) for d in detectors}
+                                             seed=seed, progress=progress) for d in detectors}
     report = build_report(per_kind[kinds[0]], trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
                           protocol={"folds": folds, "repeats": repeats, "seed": seed})
     report["features"] = kinds[0]
@@ -142,7 +142,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
         det = SVMDetector(random_state=seed).fit(X[:, j, :], ds.labels)
         detectors[view] = det.to_arrays()
     per_view = det_report["per_view"]
-    ranking = sorted(ds.views, key=lambda v: (-per_view[v]["accuracy"], per_view[v]["std"], ds.views.index(v)))
+    ranking = list(det_report["ranking"])
     params = SVMDetector(random_state=seed).get_params()
     bundle = Bundle(
         views=loaded.config, classes=ds.classes,

@@ -1,0 +1,557 @@
+"""The cross-validation protocol: per-view accuracy, the best view, and an honest estimate of
+static viewpoint selection (paper section IV).
+
+Protocol
+    :func:`make_splits` gives R repeats of stratified k-fold splits, seeded; every view and every
+    detector is scored on the *same* splits (paired comparison).
+
+Per-view accuracy
+    Every trial is predicted once per repeat by a detector trained on the other folds
+    (:func:`cross_val_view_predictions`). A view's ``accuracy`` is the fraction of its R x m
+    out-of-fold predictions that are correct (= the mean over repeats of the repeat accuracy, each
+    trial counted once per repeat); its ``std`` is the sample std (ddof=1) of the R repeat
+    accuracies (0 for R = 1). ``best_view`` is the top of the ranking (highest accuracy, then lower
+    std, then view order) and ``best_view_accuracy`` its accuracy: the paper's figure, which is
+    optimistic because the view was picked on the same folds it is scored on.
+    ``mean_view_accuracy`` is the mean over views: the expected accuracy of a random view.
+
+Nested estimate of static selection
+    For each outer fold, the view is chosen by an inner stratified CV on the outer training part
+    only (inner folds = min(k, smallest class count in that part), ``inner_repeats`` repeats, seeded
+    from the outer seed and the fold index); the chosen view's detector trained on the whole outer
+    training part (the same fit the per-view CV already made) predicts the outer test part. Its
+    accuracy and std are defined as for a view; ``chosen`` counts how often each view was chosen.
+"""
+
+from __future__ import annotations
+
+import os
+import zlib
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sklearn.base import clone
+from sklearn.model_selection import RepeatedStratifiedKFold
+from threadpoolctl import threadpool_limits
+
+from .detectors import decisions_to_index, oof_decisions
+from .errors import ConfigError, DataError
+from .selection import choose_view, rank_views
+
+__all__ = [
+    "DETECTORS",
+    "REPORT_SCHEMA",
+    "ViewPredictions",
+    "build_report",
+    "cross_val_view_predictions",
+    "evaluate_static",
+    "make_splits",
+    "view_scores",
+]
+
+REPORT_SCHEMA = "viewsel.report/1"
+#: Detector names with a fast cross-validation path.
+DETECTORS = ("svm",)
+_SVM_CV_PARAMS = ("C", "tol")
+# SVMDetector parameters that do not change its predictions (only predict_proba).
+_SVM_IGNORED = ("calibration", "calibration_folds", "random_state")
+
+Progress = Callable[[int, int, str], None]
+Splits = Sequence[tuple[np.ndarray, np.ndarray]]
+
+
+# ----------------------------------------------------------------------------- splits
+def _labels(y: Any, where: str = "labels") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Labels as str, sorted classes and class indices."""
+    labels = np.asarray(y)
+    if labels.ndim != 1:
+        raise DataError(where, f"labels must be 1-D, got shape {labels.shape}", "pass one class name per trial")
+    labels = labels.astype(str)
+    classes, y_idx = np.unique(labels, return_inverse=True)
+    return labels, classes, y_idx.astype(np.intp)
+
+
+def make_splits(y: Any, folds: int = 10, repeats: int = 10, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Repeated stratified k-fold splits, identical for every view and method.
+
+    Args:
+        y: (m,) class names.
+        folds: k (>= 2); every class needs at least k trials.
+        repeats: R (>= 1).
+        seed: random seed of the shuffles.
+
+    Returns:
+        R * k ``(train_idx, test_idx)`` pairs, repeat by repeat; within a repeat the test parts
+        partition the trials.
+
+    Raises:
+        ConfigError: folds < 2 or repeats < 1.
+        DataError: fewer than 2 classes, or a class with fewer trials than folds.
+    """
+    if isinstance(folds, bool) or not isinstance(folds, (int, np.integer)) or folds < 2:
+        raise ConfigError("--folds", f"must be an integer >= 2, got {folds!r}", "use e.g. --folds 10")
+    if isinstance(repeats, bool) or not isinstance(repeats, (int, np.integer)) or repeats < 1:
+        raise ConfigError("--repeats", f"must be an integer >= 1, got {repeats!r}", "use e.g. --repeats 10")
+    labels, classes, y_idx = _labels(y)
+    if classes.size < 2:
+        found = classes.tolist()
+        raise DataError("labels", f"{labels.size} trials but only {len(found)} class {found}; "
+                        "telling outcomes apart needs at least 2 classes",
+                        "record trials of the other outcome(s) too")
+    counts = np.bincount(y_idx)
+    smallest = int(counts.min())
+    if smallest < folds:
+        few = ", ".join(f"class {str(classes[c])!r} has {counts[c]} trial{'s' if counts[c] != 1 else ''}"
+                        for c in np.flatnonzero(counts < folds))
+        fix = (f"use --folds {smallest} (the largest valid), or record more trials" if smallest >= 2 else
+               f"record at least 2 trials of every class (then --folds 2 works)")
+        raise DataError("labels", f"{few}: fewer than the {folds} folds (every fold must test every class)", fix)
+    rskf = RepeatedStratifiedKFold(n_splits=int(folds), n_repeats=int(repeats), random_state=int(seed))
+    return [(tr.astype(np.intp), te.astype(np.intp)) for tr, te in rskf.split(np.zeros((labels.size, 1)), y_idx)]
+
+
+def _repeat_structure(splits: Splits, m: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray, np.ndarray]:
+    """Validate splits; return them as intp arrays, the repeat of each split and each repeat's fold count.
+
+    Consecutive splits form a repeat once their test parts cover every trial exactly once.
+    """
+    where = "splits"
+    out, rep_of = [], []
+    covered = np.zeros(m, dtype=np.int64)
+    r = 0
+    fold_counts = []
+    k = 0
+    for f, (tr, te) in enumerate(splits):
+        tr = np.asarray(tr, dtype=np.intp).ravel()
+        te = np.asarray(te, dtype=np.intp).ravel()
+        if tr.size == 0 or te.size == 0:
+            raise DataError(where, f"split {f} has an empty training or test part", "build splits with make_splits")
+        if min(tr.min(), te.min()) < 0 or max(tr.max(), te.max()) >= m:
+            raise DataError(where, f"split {f} indexes trials outside 0..{m - 1}", "build splits with make_splits")
+        if np.intersect1d(tr, te).size:
+            raise DataError(where, f"split {f} tests trials it also trains on", "build splits with make_splits")
+        covered[te] += 1
+        if covered.max() > 1:
+            raise DataError(where, f"split {f} tests a trial twice within repeat {r}",
+                            "pass splits whose test parts partition the trials, repeat by repeat")
+        out.append((tr, te))
+        rep_of.append(r)
+        k += 1
+        if covered.min() == 1:
+            covered[:] = 0
+            fold_counts.append(k)
+            r, k = r + 1, 0
+    if not out:
+        raise DataError(where, "no splits given", "build splits with make_splits")
+    if k:
+        raise DataError(where, f"the last {k} split(s) do not test every trial once",
+                        "pass whole repeats (every trial tested once per repeat)")
+    return out, np.asarray(rep_of, dtype=np.intp), np.asarray(fold_counts, dtype=np.intp)
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class ViewPredictions:
+    """Out-of-fold predictions of every view, every trial, every repeat (a first-class result).
+
+    Attributes:
+        classes: sorted class names.
+        y_idx: (m,) true class index of each trial.
+        pred: (R, m, n_views) predicted class index of trial i by view v in repeat r.
+        decision: (R, m, n_views, n_outputs) out-of-fold decision values (margins), or ``None``
+            for a detector without ``decision_function``.
+        fold: (R, m) index (into the splits) of the fold that tested trial i in repeat r.
+        fold_repeat: (F,) repeat of each split.
+    """
+
+    classes: tuple[str, ...]
+    y_idx: np.ndarray
+    pred: np.ndarray
+    decision: np.ndarray | None
+    fold: np.ndarray
+    fold_repeat: np.ndarray
+
+    @property
+    def correct(self) -> np.ndarray:
+        """(R, m, n_views) bool: was view v right about trial i in repeat r."""
+        return self.pred == self.y_idx[None, :, None]
+
+    def repeat_accuracy(self) -> np.ndarray:
+        """(R, n_views) accuracy of each view in each repeat."""
+        return self.correct.sum(axis=1) / self.y_idx.size
+
+    def fold_accuracy(self) -> np.ndarray:
+        """(F, n_views) accuracy of each view on each split's test part."""
+        c = self.correct
+        out = np.empty((self.fold_repeat.size, c.shape[2]))
+        for f, r in enumerate(self.fold_repeat):
+            out[f] = c[r, self.fold[r] == f].mean(axis=0)
+        return out
+
+
+def _mean_std(counts: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Accuracy and its std across repeats from correct counts (R, ...) out of m per repeat.
+
+    Mean: all correct / (R m). Std: sample std (ddof=1) of the R repeat accuracies, 0 for R = 1.
+    Computed from integer counts, so equal counts give exactly equal figures.
+    """
+    counts = np.asarray(counts, dtype=np.float64)
+    R = counts.shape[0]
+    mean = counts.sum(axis=0) / (R * m)
+    std = counts.std(axis=0, ddof=1) / m if R > 1 else np.zeros_like(mean)
+    return mean, std
+
+
+def view_scores(vp: ViewPredictions) -> tuple[np.ndarray, np.ndarray]:
+    """Each view's CV accuracy (all out-of-fold predictions) and std across repeats (ddof=1)."""
+    return _mean_std(vp.correct.sum(axis=1), vp.y_idx.size)
+
+
+# ----------------------------------------------------------------------------- detectors
+def _fold_decider(detector: Any, params: Mapping[str, Any] | None
+                  ) -> Callable[[np.ndarray, np.ndarray, np.ndarray, int, list], tuple[list, list | None]]:
+    """A function ``(X2d, labels, y_idx, n_classes, folds) -> (pred_idx per fold, decisions per fold | None)``."""
+    if isinstance(detector, str):
+        if detector != "svm":
+            raise ConfigError("--detector", f"unknown detector {detector!r}", f"one of {DETECTORS}")
+        p = dict(params or {})
+        unknown = sorted(set(p) - set(_SVM_CV_PARAMS) - set(_SVM_IGNORED))
+        if unknown:
+            raise ConfigError("detector params", f"unknown SVM parameter(s) {unknown}", f"use {_SVM_CV_PARAMS}")
+        C = float(p.get("C", 1.0))
+        tol = float(p.get("tol", 1e-3))
+        if not C > 0 or not tol > 0:
+            raise ConfigError("detector params", f"C and tol must be > 0, got C={C!r}, tol={tol!r}",
+                              "use C=1.0, tol=1e-3")
+
+        def svm(X2, labels, y_idx, k, folds):
+            dec = oof_decisions(X2, y_idx, k, folds, C=C, tol=tol)
+            return [decisions_to_index(d) for d in dec], dec
+
+        return svm
+    if params:
+        raise ConfigError("detector params", "params are only for named detectors", "set them on the estimator")
+    if not (hasattr(detector, "fit") and hasattr(detector, "predict")):
+        raise ConfigError("--detector", f"{detector!r} is neither a detector name nor an estimator",
+                          f"one of {DETECTORS} or a scikit-learn classifier")
+
+    def generic(X2, labels, y_idx, k, folds):
+        classes = np.unique(labels)
+        preds, decs = [], []
+        for tr, te in folds:
+            est = clone(detector).fit(X2[tr], labels[tr])
+            preds.append(np.searchsorted(classes, np.asarray(est.predict(X2[te])).astype(str)).astype(np.intp))
+            if hasattr(est, "decision_function") and decs is not None:
+                d = np.asarray(est.decision_function(X2[te]), dtype=np.float64)
+                decs.append(d.reshape(len(te), -1))
+            else:
+                decs = None
+        return preds, decs
+
+    return generic
+
+
+def _check_X(X: Any, m: int | None = None, views: Sequence[str] | None = None) -> np.ndarray:
+    where = "features"
+    try:
+        A = np.asarray(X)
+    except (TypeError, ValueError):
+        raise DataError(where, "features are not an array", "pass float32 features shaped (trials, views, D)") from None
+    if A.ndim != 3 or A.dtype.kind not in "fiu":
+        raise DataError(where, f"features must be a numeric array shaped (trials, views, D), got {A.dtype} {A.shape}",
+                        "stack the per-view features into one (m, n, D) array")
+    if m is not None and A.shape[0] != m:
+        raise DataError(where, f"{A.shape[0]} trials of features but {m} labels", "pass one label per trial")
+    if views is not None and A.shape[1] != len(views):
+        raise DataError(where, f"{A.shape[1]} views of features but {len(views)} view names",
+                        "pass one name per view, in feature order")
+    if A.shape[2] == 0:
+        raise DataError(where, "features have 0 dimensions", "extract features first")
+    bad = ~np.isfinite(A).all(axis=2)
+    if bad.any():
+        t, v = (int(i) for i in np.argwhere(bad)[0])
+        name = views[v] if views is not None else f"view {v}"
+        raise DataError(where, f"trial {t}, {name}: features contain NaN or infinity",
+                        "re-extract that trial's features or drop the trial")
+    return A
+
+
+# ----------------------------------------------------------------------------- core CV
+def _n_jobs(n_jobs: int | None) -> int:
+    if n_jobs is None:
+        return max(1, min(2, os.cpu_count() or 1))
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
+        raise ConfigError("n_jobs", f"must be an integer >= 1 or None, got {n_jobs!r}", "use None (auto) or 1")
+    return int(n_jobs)
+
+
+def _run(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
+         fold_list: list[tuple[np.ndarray, np.ndarray]], decider: Callable, names: Sequence[str],
+         progress: Progress | None, tag: str, n_jobs: int | None) -> tuple[list, list | None]:
+    """Predictions (and decisions) of every view on every fold: ``[view][fold] -> (n_test, ...)``.
+
+    Views run in ``n_jobs`` threads (numpy releases the GIL in its loops and matrix products) with
+    BLAS limited to one thread, so results do not depend on ``n_jobs``.
+    """
+    n = X.shape[1]
+    jobs = _n_jobs(n_jobs)
+
+    def one(v: int) -> tuple[list, list | None]:
+        return decider(np.ascontiguousarray(X[:, v, :], dtype=np.float64), labels, y_idx, n_classes, fold_list)
+
+    out: list[Any] = [None] * n
+    with threadpool_limits(limits=1, user_api="blas"):
+        if jobs == 1 or n == 1:
+            for v in range(n):
+                out[v] = one(v)
+                if progress is not None:
+                    progress(v + 1, n, f"{tag}: {names[v]}")
+        else:
+            with ThreadPoolExecutor(max_workers=min(jobs, n)) as pool:
+                futures = {pool.submit(one, v): v for v in range(n)}
+                for done, fut in enumerate(as_completed(futures), start=1):
+                    out[futures[fut]] = fut.result()
+                    if progress is not None:
+                        progress(done, n, f"{tag}: {names[futures[fut]]}")
+    preds = [o[0] for o in out]
+    decs = None if any(o[1] is None for o in out) else [o[1] for o in out]
+    return preds, decs
+
+
+def _assemble(classes: np.ndarray, y_idx: np.ndarray, outer: list[tuple[np.ndarray, np.ndarray]],
+              rep_of: np.ndarray, preds: list, decs: list | None) -> ViewPredictions:
+    R = int(rep_of.max()) + 1
+    m, n = y_idx.size, len(preds)
+    pred = np.empty((R, m, n), dtype=np.int16)
+    fold = np.empty((R, m), dtype=np.intp)
+    n_out = None if decs is None else decs[0][0].shape[1]
+    dec = None if decs is None else np.empty((R, m, n, n_out), dtype=np.float32)
+    for f, (_, te) in enumerate(outer):
+        r = rep_of[f]
+        fold[r, te] = f
+        for v in range(n):
+            pred[r, te, v] = preds[v][f]
+            if dec is not None:
+                dec[r, te, v] = decs[v][f]
+    return ViewPredictions(classes=tuple(str(c) for c in classes), y_idx=y_idx, pred=pred, decision=dec,
+                           fold=fold, fold_repeat=rep_of)
+
+
+def cross_val_view_predictions(X: np.ndarray, y: Any, splits: Splits, *, detector: Any = "svm",
+                               params: Mapping[str, Any] | None = None,
+                               progress: Progress | None = None, n_jobs: int | None = None) -> ViewPredictions:
+    """Out-of-fold predictions of every view on the given splits.
+
+    Args:
+        X: (m, n_views, D) features.
+        y: (m,) class names.
+        splits: whole repeats of ``(train, test)`` folds (see :func:`make_splits`).
+        detector: ``"svm"`` or an unfitted scikit-learn classifier.
+        params: detector parameters for a named detector (``{"C": 1.0, "tol": 1e-3}``).
+        progress: ``progress(done, total, text)`` after each view.
+        n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
+
+    Returns:
+        A :class:`ViewPredictions`.
+
+    Raises:
+        DataError: bad shapes or values, invalid splits.
+        ConfigError: unknown detector or parameter.
+    """
+    labels, classes, y_idx = _labels(y)
+    A = _check_X(X, labels.size)
+    outer, rep_of, _ = _repeat_structure(splits, labels.size)
+    decider = _fold_decider(detector, params)
+    names = [f"view {v}" for v in range(A.shape[1])]
+    preds, decs = _run(A, labels, y_idx, classes.size, outer, decider, names, progress, _tag(detector), n_jobs)
+    return _assemble(classes, y_idx, outer, rep_of, preds, decs)
+
+
+def _tag(detector: Any) -> str:
+    return detector if isinstance(detector, str) else type(detector).__name__
+
+
+def _inner_seed_base(outer: list[tuple[np.ndarray, np.ndarray]]) -> int:
+    """A seed determined by the outer splits (so by their seed) when no seed is given."""
+    crc = 0
+    for _, te in outer:
+        crc = zlib.crc32(np.ascontiguousarray(te, dtype=np.int64).tobytes(), crc)
+    return crc
+
+
+def _inner_splits(y_idx: np.ndarray, classes: np.ndarray, outer: list[tuple[np.ndarray, np.ndarray]],
+                  rep_of: np.ndarray, fold_counts: np.ndarray, inner_repeats: int, seed_base: int
+                  ) -> tuple[list[list[tuple[np.ndarray, np.ndarray]]], list[int]]:
+    """Inner stratified splits of every outer training part, in global trial indices."""
+    inner, ks = [], []
+    for f, (tr, _) in enumerate(outer):
+        counts = np.bincount(y_idx[tr], minlength=classes.size)
+        k_in = int(min(fold_counts[rep_of[f]], counts.min()))
+        if k_in < 2:
+            c = int(np.argmin(counts))
+            raise DataError("nested selection", f"the training part of outer fold {f} holds {counts[c]} trial(s) "
+                            f"of class {str(classes[c])!r}; choosing a view inside it needs an inner CV with >= 2 "
+                            "trials of every class", "record more trials of that class, or use more folds")
+        seed = int(np.random.SeedSequence([seed_base, f]).generate_state(1)[0])
+        sp = make_splits(classes[y_idx[tr]], folds=k_in, repeats=inner_repeats, seed=seed)
+        inner.append([(tr[a], tr[b]) for a, b in sp])
+        ks.append(k_in)
+    return inner, ks
+
+
+def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits | None = None, *,
+                    detector: Any = "svm", params: Mapping[str, Any] | None = None, folds: int = 10,
+                    repeats: int = 10, seed: int | None = None, inner_repeats: int = 1,
+                    progress: Progress | None = None, n_jobs: int | None = None,
+                    return_predictions: bool = False) -> dict[str, Any]:
+    """Per-view CV accuracy, the best view, the random-view mean and the nested static estimate.
+
+    Args:
+        X: (m, n_views, D) features (float32 is fine).
+        y: (m,) class names.
+        views: the n_views view names, in feature order.
+        splits: outer folds (whole repeats); default ``make_splits(y, folds, repeats, seed or 0)``.
+        detector: ``"svm"`` or an unfitted scikit-learn classifier.
+        params: parameters of a named detector (``{"C": ..., "tol": ...}``).
+        folds, repeats: protocol used when ``splits`` is None.
+        seed: seed of the default splits and of the inner splits (inner fold f uses
+            ``SeedSequence([seed, f])``); ``None`` derives the inner seeds from the outer splits.
+        inner_repeats: repeats of the inner CV that chooses the view in each outer training part.
+        progress: ``progress(done, total, text)`` after each view.
+        n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
+        return_predictions: also return the :class:`ViewPredictions` under ``"_predictions"``
+            (not JSON-serialisable).
+
+    Returns:
+        A JSON-ready dict: ``per_view`` {view: {accuracy, std}}, ``ranking``, ``best_view``,
+        ``best_view_accuracy``, ``best_view_std``, ``mean_view_accuracy``, ``majority_rate``,
+        ``best_view_confusion`` {classes, counts (rows true, columns predicted, summed over
+        repeats)}, ``static`` {accuracy, std, chosen {view: outer folds}, repeat_accuracies,
+        inner_folds, inner_repeats}, ``repeats``, ``folds``. The same inputs give an identical
+        dict (no timing inside; time the call if needed).
+
+    Raises:
+        DataError: the data cannot support the protocol (too few trials per class, one class,
+            bad shapes or values).
+        ConfigError: unknown detector or parameter, bad protocol numbers.
+    """
+    labels, classes, y_idx = _labels(y)
+    views = [str(v) for v in views]
+    if len(set(views)) != len(views):
+        raise DataError("views", f"view names are not unique: {views}", "give every view its own name")
+    A = _check_X(X, labels.size, views)
+    if splits is None:
+        splits = make_splits(labels, folds=folds, repeats=repeats, seed=0 if seed is None else seed)
+    if classes.size < 2:
+        raise DataError("labels", f"only one class {classes.tolist()}", "record trials of the other outcome(s) too")
+    if isinstance(inner_repeats, bool) or not isinstance(inner_repeats, (int, np.integer)) or inner_repeats < 1:
+        raise ConfigError("inner_repeats", f"must be an integer >= 1, got {inner_repeats!r}", "use 1")
+    outer, rep_of, fold_counts = _repeat_structure(splits, labels.size)
+    decider = _fold_decider(detector, params)
+    base = _inner_seed_base(outer) if seed is None else int(seed)
+    inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
+    # One pass per view over every fold: the outer folds, then each outer fold's inner folds.
+    fold_list = list(outer)
+    inner_pos = []
+    for sp in inner:
+        inner_pos.append((len(fold_list), len(fold_list) + len(sp)))
+        fold_list.extend(sp)
+    preds, decs = _run(A, labels, y_idx, classes.size, fold_list, decider, views, progress, _tag(detector), n_jobs)
+    F = len(outer)
+    vp = _assemble(classes, y_idx, outer, rep_of, [p[:F] for p in preds],
+                   None if decs is None else [d[:F] for d in decs])
+    acc, std = view_scores(vp)
+    ranking = rank_views(acc, std)
+    best = int(ranking[0])
+
+    # Nested static selection: choose on the inner CV of each outer training part.
+    n = len(views)
+    chosen = np.empty(F, dtype=np.intp)
+    for f, (tr, _) in enumerate(outer):
+        a, b = inner_pos[f]
+        inner_correct = np.zeros((inner_repeats, n))
+        for q, (_, te) in enumerate(inner[f]):
+            r_in = q // inner_ks[f]
+            for v in range(n):
+                inner_correct[r_in, v] += np.count_nonzero(preds[v][a + q] == y_idx[te])
+        i_acc, i_std = _mean_std(inner_correct, tr.size)
+        chosen[f] = choose_view(i_acc, i_std)
+    R = vp.pred.shape[0]
+    static_pred = np.empty((R, labels.size), dtype=np.int16)
+    for f, (_, te) in enumerate(outer):
+        static_pred[rep_of[f], te] = vp.pred[rep_of[f], te, chosen[f]]
+    static_counts = (static_pred == y_idx[None, :]).sum(axis=1)
+    static_rep = static_counts / labels.size
+    s_acc, s_std = _mean_std(static_counts[:, None], labels.size)
+    counts = np.bincount(chosen, minlength=n)
+    order = sorted(np.flatnonzero(counts), key=lambda v: (-counts[v], v))
+
+    conf = np.zeros((classes.size, classes.size), dtype=np.int64)
+    np.add.at(conf, (np.broadcast_to(y_idx, vp.pred.shape[:2]), vp.pred[:, :, best].astype(np.intp)), 1)
+    result: dict[str, Any] = {
+        "per_view": {views[v]: {"accuracy": float(acc[v]), "std": float(std[v])} for v in range(n)},
+        "ranking": [views[v] for v in ranking],
+        "best_view": views[best],
+        "best_view_accuracy": float(acc[best]),
+        "best_view_std": float(std[best]),
+        "mean_view_accuracy": float(acc.mean()),
+        "majority_rate": float(np.bincount(y_idx).max() / labels.size),
+        "best_view_confusion": {"classes": [str(c) for c in classes], "counts": conf.tolist()},
+        "static": {
+            "accuracy": float(s_acc[0]),
+            "std": float(s_std[0]),
+            "chosen": {views[v]: int(counts[v]) for v in order},
+            "repeat_accuracies": [float(a) for a in static_rep],
+            "inner_folds": sorted({int(k) for k in inner_ks}),
+            "inner_repeats": int(inner_repeats),
+        },
+        "repeats": int(R),
+        "folds": sorted({int(k) for k in fold_counts}),
+    }
+    if return_predictions:
+        result["_predictions"] = vp
+    return result
+
+
+def build_report(results: Mapping[str, Mapping[str, Any]], *, trials: int, classes: Sequence[str],
+                 views: Sequence[str], protocol: Mapping[str, Any], features: str | None = None) -> dict[str, Any]:
+    """Wrap per-detector :func:`evaluate_static` results into a ``viewsel.report/1`` dict.
+
+    Args:
+        results: {detector name: evaluate_static result} (same splits for all).
+        trials: number of trials m.
+        classes: sorted class names.
+        views: view names.
+        protocol: ``{"folds": k, "repeats": R, "seed": s}`` (more keys are kept).
+        features: feature kind (e.g. ``"pooled"``), stored under ``"features"`` if given.
+
+    Returns:
+        ``{"schema", "trials", "classes", "views", "protocol", "detectors"[, "features"]}``.
+
+    Raises:
+        DataError: a result lacks a required key or names other views.
+    """
+    views = [str(v) for v in views]
+    for name, r in results.items():
+        missing = [k for k in ("per_view", "best_view", "best_view_accuracy", "mean_view_accuracy", "static")
+                   if k not in r]
+        if missing:
+            raise DataError(f"report: detector {name}", f"result lacks {missing}", "pass evaluate_static results")
+        if list(r["per_view"]) != views:
+            raise DataError(f"report: detector {name}",
+                            f"per_view names {list(r['per_view'])} differ from views {views}",
+                            "evaluate with the same view list")
+    report: dict[str, Any] = {
+        "schema": REPORT_SCHEMA,
+        "trials": int(trials),
+        "classes": [str(c) for c in classes],
+        "views": views,
+        "protocol": {str(k): (v.item() if isinstance(v, np.generic) else v) for k, v in protocol.items()},
+        "detectors": {str(k): {kk: vv for kk, vv in r.items() if not kk.startswith("_")} for k, r in results.items()},
+    }
+    if features is not None:
+        report["features"] = str(features)
+    return report
