@@ -3,7 +3,7 @@
 Images are turned into features as trials arrive (one trial's images at a time), so a recording
 of 20 views × 1000 trials never has to sit in memory as pixels. What stays is, per feature kind,
 a float32 array shaped (m trials, n views, D), the labels, the trial ids and a fingerprint of the
-training data (a hash over every image's bytes and every label), which the model bundle records.
+training data (a hash over every image's content key and every label), which the model bundle records.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ class Dataset:
         trial_ids: (m,) trial ids.
         labels: (m,) class names.
         features: {kind: (m, n, D) float32}.
-        fingerprint: sha256 hex over images and labels, in trial order.
+        fingerprint: sha256 hex over trial ids, labels and the images' content keys (which
+            include the backbone checksum and roi), in trial order.
         sources: (m,) the bag each trial came from.
         examples: {view: [small RGB thumbnails]} of the first few trials, for reports.
     """
@@ -118,9 +119,9 @@ def build_dataset(trials: Iterable[Trial], config: ViewsConfig, extractor, *, ki
         for kind, arr in feats.items():
             if kinds is None or kind in kinds:
                 chunks.setdefault(kind, []).append(np.asarray(arr, dtype=np.float32)[None])
+        # the extractor has just hashed every image (its cache key): reuse those digests
         digest.update(trial.trial_id.encode() + b"\0" + str(trial.label).encode() + b"\0")
-        for img in images:
-            digest.update(hashlib.blake2b(np.ascontiguousarray(img).data, digest_size=16).digest())
+        digest.update("".join(extractor.last_keys_).encode())
         if len(ids) < EXAMPLES_PER_VIEW:
             for n, img in zip(names, images):
                 examples[n].append(_thumbnail(img))

@@ -267,6 +267,8 @@ class FeatureExtractor:
 
         self.forward_images_ = 0
         self.cache_hits_ = 0
+        #: content keys (sha256 of image, roi, backbone) of the images of the last call, in order
+        self.last_keys_: list[str] = []
         self._buf: np.ndarray | None = None
         self._fill = 0
         self._pending: list[tuple[str | None, dict[str, np.ndarray], int]] = []
@@ -304,6 +306,7 @@ class FeatureExtractor:
             roi = _check_roi(rois[i] if rois is not None else None, img, f"roi of {where}")
             checked.append((img, roi))
         out = {k: np.empty((n, d), dtype=np.float32) for k, d in self.dims.items()}
+        self.last_keys_ = []
         self._reset()
         try:
             for i, (img, roi) in enumerate(checked):
@@ -344,6 +347,7 @@ class FeatureExtractor:
         stacked: dict[str, np.ndarray] | None = None
         per_trial: list[dict[str, np.ndarray]] = []
         m = 0
+        self.last_keys_ = []
         self._reset()
         try:
             for t, images in enumerate(trials):
@@ -407,9 +411,9 @@ class FeatureExtractor:
         self._pending.clear()
 
     def _submit(self, image: np.ndarray, roi: Roi | None, dest: dict[str, np.ndarray], row: int) -> None:
-        key = None
+        key = self._key(image, roi)
+        self.last_keys_.append(key)
         if self._cache_root is not None:
-            key = self._key(image, roi)
             fmap = self._load(key)
             if fmap is not None:
                 self.cache_hits_ += 1
@@ -437,7 +441,7 @@ class FeatureExtractor:
         self._reset()
         for i, (key, dest, row) in enumerate(pending):
             fmap = fmaps[i]
-            if key is not None:
+            if self._cache_root is not None:
                 self._store(key, fmap)
             self._emit(fmap, dest, row)
 
