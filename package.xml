@@ -20,10 +20,9 @@
   <exec_depend>python3-sklearn</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- not in rosdep's base keys: installed with pip (see README, requirements/core.txt) -->
   <exec_depend>python3-onnxruntime-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- mcap, mcap-ros2-support and rosbags have no rosdep key: `pip install -r requirements/core.txt`
+       installs them (see README, "On a robot with ROS 2 Jazzy from apt") -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
