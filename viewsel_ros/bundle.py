@@ -303,7 +303,45 @@ class VerifierModel:
 
     @property
     def mode(self) -> str:
+        """The mode ``train`` chose: ``static``, ``active`` or ``active+fallback``."""
         return str(self.bundle.selection["mode"])
+
+    @property
+    def success_class(self) -> str:
+        return self.bundle.success_class
+
+    @property
+    def iov(self) -> str | None:
+        """The information-optimizing view, or None for a static-only bundle."""
+        return self.bundle.selection.get("iov") or None
+
+    @property
+    def max_views(self) -> int:
+        """Default fallback budget (views classified per verification)."""
+        return int(self.bundle.selection.get("fallback_budget", 1))
+
+    @property
+    def fallback_threshold(self) -> float:
+        """Fused confidence below which the next-ranked view is taken."""
+        return float(self.bundle.selection.get("fallback_threshold", 1.0))
+
+    def pose(self, view: str):
+        """The view's pose in the bundle's frame (None when unknown)."""
+        return self.bundle.views.view(view).pose
+
+    def fuse(self, outcomes: list[Outcome]) -> Outcome:
+        """Fuse several views' calibrated probabilities (product rule: sum of log-probabilities)."""
+        if len(outcomes) == 1:
+            return outcomes[0]
+        classes = sorted(outcomes[0].probabilities)
+        logp = np.zeros(len(classes))
+        for o in outcomes:
+            logp += np.log(np.clip([o.probabilities[c] for c in classes], 1e-6, 1.0))
+        p = np.exp(logp - logp.max())
+        p /= p.sum()
+        k = int(np.argmax(p))
+        return Outcome(view="+".join(o.view for o in outcomes), outcome=classes[k], confidence=float(p[k]),
+                       probabilities={c: float(v) for c, v in zip(classes, p)})
 
     @property
     def views(self) -> list[str]:

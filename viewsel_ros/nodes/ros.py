@@ -1,0 +1,191 @@
+"""What the nodes share: QoS from parameters, message ⇄ numpy/core conversions, parameter checks.
+
+Only this package's shell (``viewsel_ros.nodes``) imports rclpy; the core never does.
+"""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from builtin_interfaces.msg import Time as TimeMsg
+from geometry_msgs.msg import Pose as PoseMsg
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CompressedImage, Image
+from std_msgs.msg import Header
+
+from ..contract import Pose
+from ..images import encode_compressed, encode_image, msg_to_rgb
+
+RELIABILITY = {"best_effort": ReliabilityPolicy.BEST_EFFORT, "reliable": ReliabilityPolicy.RELIABLE}
+DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
+
+#: A latched topic (markers): late joiners get the last message.
+LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Contract topics (trigger, outcome, verdict): reliable, a few messages deep.
+EVENT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+
+def camera_qos(reliability: str = "", depth: int = 0) -> QoSProfile:
+    """Sensor-data QoS (best effort, depth 5), with the reliability and depth overridable.
+
+    ``reliability`` is ``""`` (keep sensor-data's), ``best_effort`` or ``reliable``;
+    ``depth`` 0 keeps sensor-data's depth.
+    """
+    qos = QoSProfile(history=qos_profile_sensor_data.history, depth=qos_profile_sensor_data.depth,
+                     reliability=qos_profile_sensor_data.reliability,
+                     durability=qos_profile_sensor_data.durability)
+    if reliability:
+        qos.reliability = RELIABILITY[reliability]
+    if depth:
+        qos.depth = int(depth)
+    return qos
+
+
+# ----------------------------------------------------------------------------- time
+def stamp_ns(stamp: TimeMsg) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def to_stamp(ns: int) -> TimeMsg:
+    return TimeMsg(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def now_ns(node: Node) -> int:
+    return int(node.get_clock().now().nanoseconds)
+
+
+# ----------------------------------------------------------------------------- images
+def image_to_rgb(msg: Image | CompressedImage, where: str = "") -> np.ndarray:
+    """A live Image/CompressedImage as an (H, W, 3) uint8 RGB array (raises ImageError)."""
+    return msg_to_rgb(msg, where=where)
+
+
+def rgb_to_image(rgb: np.ndarray, stamp_ns_: int, frame_id: str, encoding: str = "rgb8") -> Image:
+    """An (H, W, 3) RGB array as a ``sensor_msgs/msg/Image`` (the data is copied once)."""
+    f = encode_image(rgb, encoding)
+    msg = Image(header=Header(stamp=to_stamp(stamp_ns_), frame_id=frame_id), height=int(f["height"]),
+                width=int(f["width"]), encoding=str(f["encoding"]), is_bigendian=int(f["is_bigendian"]),
+                step=int(f["step"]))
+    msg.data = array.array("B", memoryview(np.ascontiguousarray(f["data"])).cast("B"))
+    return msg
+
+
+def rgb_to_compressed(rgb: np.ndarray, stamp_ns_: int, frame_id: str, fmt: str = "jpeg") -> CompressedImage:
+    fmt_str, data = encode_compressed(rgb, fmt)
+    msg = CompressedImage(header=Header(stamp=to_stamp(stamp_ns_), frame_id=frame_id), format=fmt_str)
+    msg.data = array.array("B", memoryview(np.ascontiguousarray(data)).cast("B"))
+    return msg
+
+
+# ----------------------------------------------------------------------------- poses
+def pose_to_msg(pose: Pose) -> PoseMsg:
+    msg = PoseMsg()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in pose.position)
+    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
+     msg.orientation.w) = (float(v) for v in pose.orientation)
+    return msg
+
+
+def msg_to_pose(msg: PoseMsg) -> Pose:
+    p, q = msg.position, msg.orientation
+    return Pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+
+
+def pose_stamped(pose: Pose, frame_id: str, stamp_ns_: int) -> PoseStamped:
+    return PoseStamped(header=Header(stamp=to_stamp(stamp_ns_), frame_id=frame_id), pose=pose_to_msg(pose))
+
+
+# ----------------------------------------------------------------------------- parameters
+Check = Callable[[Any], str]  # returns "" when the value is fine, else the reason
+
+
+def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
+            check: Check | None = None) -> Any:
+    """Declare a parameter with a descriptor; returns its value. A bad start value raises
+    ``ValueError`` with the parameter name and the reason."""
+    kwargs: dict[str, Any] = {}
+    if default is None:
+        kwargs["dynamic_typing"] = True
+    node.declare_parameter(name, default if default is not None else Parameter.Type.NOT_SET,
+                           ParameterDescriptor(description=description, read_only=read_only, **kwargs))
+    value = node.get_parameter(name).value
+    if check is not None:
+        reason = check(value)
+        if reason:
+            raise ValueError(f"parameter {name!r} = {value!r}: {reason}")
+    return value
+
+
+def validate_on_set(node: Node, checks: dict[str, Check]) -> None:
+    """Reject runtime parameter changes that fail their check, with the reason."""
+
+    def callback(params: Iterable[Parameter]) -> SetParametersResult:
+        for p in params:
+            check = checks.get(p.name)
+            if check is not None:
+                reason = check(p.value)
+                if reason:
+                    return SetParametersResult(successful=False, reason=f"{p.name}: {reason}")
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(callback)
+
+
+def one_of(*values: str) -> Check:
+    return lambda v: "" if v in values else f"must be one of {list(values)}"
+
+
+def non_negative(v: Any) -> str:
+    return "" if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 else "must be a number >= 0"
+
+
+def positive(v: Any) -> str:
+    return "" if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 else "must be a number > 0"
+
+
+def probability(v: Any) -> str:
+    return "" if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 else "must be in [0, 1]"
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """The small ``main()`` every node uses: init, build, spin; exit 0 on Ctrl-C / shutdown,
+    1 with one clear line when the node cannot start (bad model, bad parameter)."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from ..errors import ViewselError
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (ViewselError, ValueError) as exc:
+            print(f"viewsel_ros: cannot start: {exc}", file=sys.stderr, flush=True)
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            executor.shutdown()
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
