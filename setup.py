@@ -27,6 +27,9 @@ setup(
     entry_points={
         "console_scripts": [
             "viewsel = viewsel_ros.cli:main",
+            "verifier = viewsel_ros.nodes.verifier:main",
+            "collector = viewsel_ros.nodes.collector:main",
+            "replay_rig = viewsel_ros.nodes.replay_rig:main",
         ],
     },
 )

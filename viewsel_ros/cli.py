@@ -100,6 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
     p.add_argument("--detector", default="svm", help="per-view detector(s), comma list (default svm)")
 
+    p = sub.add_parser("node", help="run a ROS node (same main() as `ros2 run viewsel_ros NAME`)",
+                       description="Run a node in this environment, e.g. "
+                                   "`viewsel node verifier --ros-args -p model_dir:=model/`.")
+    p.add_argument("name", choices=sorted(NODES), help="the node")
+    p.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args ... (passed to rclpy)")
+
     p = sub.add_parser("demo", help="the end-to-end demo on the embedded default data")
     p.add_argument("--out", default="demo_out", metavar="DIR", help="working directory (default ./demo_out)")
     p.add_argument("--trials", type=int, default=40)
@@ -225,7 +231,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out), trials=args.trials, seed=args.seed)
 
 
-COMMANDS = {"inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
+NODES = {"verifier": "viewsel_ros.nodes.verifier", "collector": "viewsel_ros.nodes.collector",
+         "replay_rig": "viewsel_ros.nodes.replay_rig"}
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    import importlib
+
+    module = importlib.import_module(NODES[args.name])
+    return int(module.main([f"viewsel_{args.name}", *args.ros_args]) or 0)
+
+
+COMMANDS = {"node": cmd_node, "inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
