@@ -221,3 +221,14 @@ def test_console_script_exit_code(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert lines[-1].startswith("viewsel: error: ") and "missing" in lines[-1]
+
+
+def test_evaluate_writes_html_page(rig, tmp_path):
+    html = tmp_path / "page.html"
+    code = main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--report", str(tmp_path / "r.json"),
+                 "--folds", "5", "--repeats", "1", "--cache", str(rig["cache"]), "--html", str(html)])
+    assert code == 0
+    text = html.read_text()
+    assert "<svg" in text and "data:image/png;base64," in text
+    for view in rig["config"].names:
+        assert view in text

@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--features", default="pooled",
                    help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
     p.add_argument("--detector", default="svm", help="per-view detector(s), comma list (default svm)")
+    p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
 
     p = sub.add_parser("node", help="run a ROS node (same main() as `ros2 run viewsel_ros NAME`)",
                        description="Run a node in this environment, e.g. "
@@ -200,8 +201,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     _write_json(args.report, report)
+    if args.html:
+        from .report import write_html
+
+        write_html(args.html, report, loaded.config, loaded.dataset.examples)
     print(summarize_report(report))
-    print(f"report written to {args.report}")
+    print(f"report written to {args.report}" + (f" and {args.html}" if args.html else ""))
     return 0
 
 

@@ -35,7 +35,11 @@ def run_demo(out: Path, trials: int = 40, seed: int = 0) -> int:
     path, report = train(loaded, out / "model", seed=seed, force=True, progress=bar)
     bar.close()
     _write_json(out / "report.json", report)
+    from .report import write_html
+
+    write_html(out / "report.html", report, loaded.config, loaded.dataset.examples,
+               title="viewsel report — drawn insertion rig (demo)")
     print(summarize_report(report))
-    print(f"bundle: {path}\nreport: {out / 'report.json'}")
+    print(f"bundle: {path}\nreport: {out / 'report.json'} and {out / 'report.html'}")
     print("live demo (simulated rig + verifier node): not yet — arrives with the MuJoCo rig", file=sys.stderr)
     return 0

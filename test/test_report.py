@@ -1,0 +1,327 @@
+"""The self-contained HTML report: structure, content, escaping, optional sections, atomic write."""
+
+from __future__ import annotations
+
+import base64
+import copy
+import re
+from html.parser import HTMLParser
+
+import cv2
+import numpy as np
+import pytest
+from sklearn.linear_model import LogisticRegression
+
+from viewsel_ros.contract import ViewsConfig
+from viewsel_ros.errors import ConfigError, DataError, ImageError
+from viewsel_ros.evaluation import build_report, evaluate_static, make_splits
+from viewsel_ros.report import MAX_THUMB, _quat_matrix, render_html, write_html
+from viewsel_ros.sim.drawn import DrawnRig, default_views, look_at_quaternion, views_config
+
+VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
+
+
+class TagChecker(HTMLParser):
+    """Collects unbalanced tags and every src/href attribute."""
+
+    def __init__(self) -> None:
+        super().__init__(convert_charrefs=True)
+        self.stack: list[str] = []
+        self.errors: list[str] = []
+        self.refs: list[str] = []
+        self.tags: list[str] = []
+        self.text: list[str] = []
+
+    def _attrs(self, attrs) -> None:
+        for k, v in attrs:
+            if k in ("src", "href", "xlink:href", "action", "data", "poster"):
+                self.refs.append(v or "")
+
+    def handle_starttag(self, tag, attrs):
+        self._attrs(attrs)
+        self.tags.append(tag)
+        if tag not in VOID:
+            self.stack.append(tag)
+
+    def handle_startendtag(self, tag, attrs):
+        self._attrs(attrs)
+        self.tags.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in VOID:
+            self.errors.append(f"end tag of void element </{tag}>")
+        elif not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"</{tag}> closes <{self.stack[-1] if self.stack else None}>")
+        else:
+            self.stack.pop()
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def check(page: str) -> TagChecker:
+    c = TagChecker()
+    c.feed(page)
+    c.close()
+    assert c.errors == [], c.errors[:5]
+    assert c.stack == [], f"unclosed: {c.stack}"
+    return c
+
+
+# --------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def rig_views() -> ViewsConfig:
+    return views_config(default_views(n_rings=1, per_ring=3, generic=True))
+
+
+@pytest.fixture(scope="module")
+def report(rig_views: ViewsConfig) -> dict:
+    """A real report: nested static CV of two detectors on planted features (view_01 informative)."""
+    names = rig_views.names
+    rng = np.random.default_rng(0)
+    m = 30
+    y = np.array(["failure"] * 15 + ["success"] * 15)
+    X = rng.standard_normal((m, len(names), 16)).astype(np.float32)
+    X[y == "success", 1, :6] += 1.6
+    X[y == "success", 3, :6] += 0.5
+    splits = make_splits(y, folds=3, repeats=2, seed=0)
+    results = {"svm": evaluate_static(X, y, names, splits, seed=0),
+               "logreg": evaluate_static(X, y, names, splits, seed=0,
+                                         detector=LogisticRegression(C=0.5, max_iter=500))}
+    rep = build_report(results, trials=m, classes=["failure", "success"], views=names,
+                       protocol={"folds": 3, "repeats": 2, "seed": 0}, features="pooled")
+    rep["class_counts"] = {"failure": 15, "success": 15}
+    rep["generic_views"] = rig_views.generic_views
+    return rep
+
+
+@pytest.fixture(scope="module")
+def examples(rig_views: ViewsConfig) -> dict[str, list[np.ndarray]]:
+    rig = DrawnRig(default_views(n_rings=1, per_ring=3, generic=True), seed=1)
+    out: dict[str, list[np.ndarray]] = {n: [] for n in rig_views.names}
+    for label in ("success", "failure", "success", "failure"):  # 4 trials; the page shows at most 3
+        _, imgs = rig.trial(label)
+        for n, img in imgs.items():
+            out[n].append(img)
+    return out
+
+
+def active_section(names: list[str]) -> dict:
+    return {"svm": {"accuracy": 0.9125, "std": 0.0375, "iov": names[0], "iov_chosen": {names[0]: 5, names[2]: 1},
+                    "ocv_counts": {names[1]: 50, names[3]: 10}, "oracle_accuracy": 0.9875,
+                    "fallback": {"1": 0.9125, "2": 0.9375, "3": 0.95},
+                    "mean_views_used": {"1": 1.0, "2": 1.25, "3": 1.5}, "generic_view_accuracy": 0.5625,
+                    "fallback_threshold": 0.8}}
+
+
+# --------------------------------------------------------------------------- tests
+def test_page_is_self_contained_and_well_formed(report, rig_views, examples):
+    page = render_html(report, rig_views, examples)
+    c = check(page)
+    assert "http://" not in page and "https://" not in page
+    assert c.refs and all(r.startswith("data:image/png;base64,") for r in c.refs)
+    assert len(re.findall(r"\bsrc\s*=", page)) == len(c.refs)
+    assert "<link" not in page and "@import" not in page and "fetch(" not in page and "XMLHttpRequest" not in page
+    assert set(re.findall(r"url\(([^)]*)\)", page)) <= {"#vs-hatch", "#vs-grad"}
+    assert page.startswith("<!DOCTYPE html>") and "<svg" in page and 'id="pose3d"' in page
+    assert render_html(report, rig_views, examples) == page  # deterministic
+
+
+def test_checker_catches_broken_markup():
+    c = TagChecker()
+    c.feed("<div><span>text</div>")
+    c.close()
+    assert c.errors  # the checker above can fail
+
+
+def test_names_numbers_and_headline(report, rig_views):
+    page = render_html(report, rig_views)
+    text = "".join(check(page).text)
+    svm = report["detectors"]["svm"]
+    assert svm["best_view"] == "view_01"
+    for v in report["views"]:
+        assert v in text
+        assert f"{100 * svm['per_view'][v]['accuracy']:.1f} %" in text
+        assert f"{100 * svm['per_view'][v]['std']:.1f}" in text
+    assert f"Best view: view_01 — {100 * svm['best_view_accuracy']:.1f} %" in text
+    assert f"{100 * svm['mean_view_accuracy']:.1f} % for a camera picked at random" in text
+    gen = rig_views.generic_views[0]
+    assert f"{100 * svm['per_view'][gen]['accuracy']:.1f} % for the generic whole-scene view {gen}" in text
+    assert f"gives {100 * svm['static']['accuracy']:.1f} %" in text
+    assert "2 repeats × 3-fold cross-validation on the same (paired) splits" in text
+    assert "chance 50.0 %" in text
+    # the static choices are listed per view
+    chart = page.split('aria-label="static choices"')[1].split("</svg>")[0]
+    assert svm["static"]["chosen"] and sum(svm["static"]["chosen"].values()) == 6
+    for v in report["views"]:
+        n = svm["static"]["chosen"].get(v, 0)
+        assert re.search(rf">{re.escape(v)}</text>(<rect [^>]*/>)?<text [^>]*>{n}</text>", chart), (v, n)
+
+
+def test_several_detectors_each_shown(report, rig_views):
+    page = render_html(report, rig_views)
+    for name in ("svm", "logreg"):
+        d = report["detectors"][name]
+        assert f"Detector: {name}" in page
+        assert f"per-view accuracy, {name}" in page
+        assert f"method comparison, {name}" in page
+    assert 'id="pose3d-det"' in page  # colour the layout by either detector
+    assert "Other detectors: <b>logreg</b>" in page
+    one = copy.deepcopy(report)
+    del one["detectors"]["logreg"]
+    page1 = render_html(one, rig_views)
+    assert "logreg" not in page1 and 'id="pose3d-det"' not in page1
+
+
+def test_no_active_section(report, rig_views):
+    page = render_html(report, rig_views)
+    assert "no active-selection results" in page
+    assert "active, nested" not in page and "oracle" not in page.split('id="compare"')[1].split("</section>")[0]
+
+
+def test_active_section_and_mode(report, rig_views):
+    rep = copy.deepcopy(report)
+    rep["active"] = active_section(rep["views"])
+    rep["mode"] = {"chosen": "active+fallback", "reason": "nested fallback beats static by 4 points"}
+    page = render_html(rep, rig_views)
+    text = "".join(check(page).text)
+    assert "no active-selection results" not in text
+    for s in ("active, nested", "91.2 % ± 3.8", "oracle (upper bound)", "98.8 %", "93.8 %", "95.0 %",
+              "active+fallback, ≤3 views", "Active: the first look (IOV)", "Active: the judging view (OCV)",
+              "confidence below 0.80", "~1.2 used", "~1.5 used", "Generic-view baseline in the same splits: 56.2 %",
+              "Mode the trained model uses: active+fallback — nested fallback beats static by 4 points"):
+        assert s in text, s
+    assert f"one image from the view {rep['views'][0]} predicts" in text
+    assert 'aria-label="fallback curve, svm"' in page and 'aria-label="OCV histogram"' in page
+    # the detector without an active section still renders, without its active charts
+    assert 'aria-label="fallback curve, logreg"' not in page
+
+
+def test_no_poses_no_views_file_partial_poses(report, rig_views):
+    bare = ViewsConfig.from_dict({"views": [{"name": v.name, "topic": v.topic} for v in rig_views.views]})
+    for cfg in (bare, None):
+        page = render_html(report, cfg)
+        check(page)
+        assert "The camera poses are not known" in page and 'id="pose3d"' not in page
+    part = ViewsConfig.from_dict({"views": [v.to_dict() if i else {"name": v.name, "topic": v.topic}
+                                            for i, v in enumerate(rig_views.views)]})
+    page = render_html(report, part)
+    check(page)
+    assert 'id="pose3d"' in page and "No pose is known for view_00; it is not drawn." in page
+    assert 'data-view="view_00"' not in page.split('id="pose3d"')[1].split("</svg>")[0]
+    # without a views file the generic view still comes from the report
+    assert "generic whole-scene view view_03" in "".join(check(render_html(report, None)).text)
+
+
+def test_camera_frustums_point_along_body_x(report, rig_views):
+    # the generator's convention: the camera's +x axis (REP-103 body frame) looks at the target
+    eye, target = np.array([0.3, -0.2, 0.25]), np.array([0.05, 0.1, 0.0])
+    fwd = _quat_matrix(look_at_quaternion(tuple(eye), tuple(target)))[:, 0]
+    assert np.allclose(fwd, (target - eye) / np.linalg.norm(target - eye), atol=1e-9)
+    page = render_html(report, rig_views)
+    for v in rig_views.views:
+        group = re.search(rf'<g class="cam[^"]*" data-view="{v.name}" data-c3="([^"]+)">(.*?)</g>', page)
+        assert group, v.name
+        apex = np.array([float(x) for x in group.group(1).split(",")])
+        lens = re.search(r'class="lens" data-p3="([^"]+)"', group.group(2)).group(1)
+        centre = np.array([[float(x) for x in p.split(",")] for p in lens.split()]).mean(axis=0)
+        d = (centre - apex) / np.linalg.norm(centre - apex)
+        assert np.dot(d, -apex / np.linalg.norm(apex)) > 0.999  # drawn rig cameras look at the origin
+    assert "origin = target" in page
+    assert 'class="cam best" data-view="view_01"' in page
+
+
+def test_examples_embedded_as_png(report, rig_views, examples):
+    page = render_html(report, rig_views, examples)
+    uris = re.findall(r'<img alt="([^"]+) example \d" src="data:image/png;base64,([^"]+)"', page)
+    assert len(uris) == 3 * len(rig_views.names)
+    img = cv2.imdecode(np.frombuffer(base64.b64decode(uris[0][1]), np.uint8), cv2.IMREAD_COLOR)
+    assert max(img.shape[:2]) == MAX_THUMB
+    # colours survive (RGB in, PNG of the same RGB out)
+    red = np.zeros((20, 30, 3), np.uint8)
+    red[..., 0] = 255
+    page = render_html(report, rig_views, {"view_00": [red], "view_01": [red[..., :1].repeat(3, 2)]})
+    b64 = re.search(r'alt="view_00 example 1" src="data:image/png;base64,([^"]+)"', page).group(1)
+    bgr = cv2.imdecode(np.frombuffer(base64.b64decode(b64), np.uint8), cv2.IMREAD_COLOR)
+    assert bgr.shape == (20, 30, 3) and bgr[..., 2].min() == 255 and bgr[..., :2].max() == 0
+    assert page.count("no example image") == 2  # view_02, view_03
+
+
+def test_no_examples(report, rig_views):
+    for ex in (None, {}):
+        page = render_html(report, rig_views, ex)
+        assert "No example images were given" in page and "<img" not in page
+
+
+def test_bad_example_image(report, rig_views):
+    with pytest.raises(ImageError, match=r"examples\['view_02'\]\[0\].*must be uint8 \(H, W, 3\) RGB, got float64"):
+        render_html(report, rig_views, {"view_02": [np.zeros((8, 8, 3))]})
+
+
+def test_names_are_escaped():
+    nasty = "<b>&"
+    script = "</script><i>x"
+    rep = {"schema": "viewsel.report/1", "trials": 4, "classes": [nasty, "ok"], "views": [nasty, "v2"],
+           "protocol": {"folds": 2, "repeats": 1, "seed": 0}, "class_counts": {nasty: 2, "ok": 2},
+           "generic_views": ["v2"], "features": nasty,
+           "detectors": {script: {"per_view": {nasty: {"accuracy": 0.75, "std": 0.0},
+                                               "v2": {"accuracy": 0.5, "std": 0.0}},
+                                  "best_view": nasty, "best_view_accuracy": 0.75, "mean_view_accuracy": 0.625,
+                                  "majority_rate": 0.5,
+                                  "static": {"accuracy": 0.5, "std": 0.0, "chosen": {nasty: 2}}}},
+           "features_compared": {nasty: {script: {"best_view": nasty, "best_view_accuracy": 0.75,
+                                                  "mean_view_accuracy": 0.625, "static_accuracy": 0.5}}},
+           "active": {script: {"accuracy": 0.75, "iov": nasty, "iov_chosen": {nasty: 2},
+                               "ocv_counts": {nasty: 4}, "oracle_accuracy": 1.0, "fallback": {"1": 0.75}}},
+           "mode": {"chosen": nasty, "reason": script}}
+    page = render_html(rep, None, {nasty: [np.zeros((4, 4, 3), np.uint8)]}, title=nasty)
+    c = check(page)
+    assert "<b>&amp;" not in page and "<i>" not in page and page.count("</script>") == page.count("<script") == 1
+    assert "&lt;b&gt;&amp;" in page and "&lt;/script&gt;&lt;i&gt;x" in page
+    assert "<title>&lt;b&gt;&amp;</title>" in page
+    assert c.tags.count("script") == 1 and c.tags.count("i") == 0
+    assert nasty in "".join(c.text) and script in "".join(c.text)
+
+
+def test_features_compared_table(report, rig_views):
+    assert 'id="features"' not in render_html(report, rig_views)
+    rep = copy.deepcopy(report)
+    rep["features_compared"] = {
+        "pooled": {"svm": {"best_view": "view_01", "best_view_accuracy": 0.9, "mean_view_accuracy": 0.6,
+                           "static_accuracy": 0.85}},
+        "spatial": {"svm": {"best_view": "view_02", "best_view_accuracy": 0.8125, "mean_view_accuracy": 0.55,
+                            "static_accuracy": 0.7}}}
+    page = render_html(rep, rig_views)
+    table = page.split('id="features"')[1].split("</section>")[0]
+    assert "<tr class=cur><td>pooled</td>" in table and "<td>spatial</td><td>svm</td><td>view_02</td>" in table
+    assert all(s in table for s in ("90.0 %", "81.2 %", "55.0 %", "70.0 %"))
+
+
+def test_bad_reports_are_named():
+    with pytest.raises(DataError, match="must be a mapping"):
+        render_html([1, 2], None)
+    with pytest.raises(DataError, match=r"schema is 'x/1', expected 'viewsel.report/1'"):
+        render_html({"schema": "x/1"}, None)
+    with pytest.raises(DataError, match="holds no detector results"):
+        render_html({"schema": "viewsel.report/1", "views": ["a"], "detectors": {}}, None)
+    with pytest.raises(DataError, match=r"detectors.svm.per_view: has no accuracy for view\(s\) \['b'\]"):
+        render_html({"schema": "viewsel.report/1", "views": ["a", "b"],
+                     "detectors": {"svm": {"per_view": {"a": {"accuracy": 1.0}}}}}, None)
+
+
+def test_write_html_atomic_and_overwrites(tmp_path, report, rig_views, examples):
+    out = tmp_path / "report.html"
+    out.write_text("old page", encoding="utf-8")
+    got = write_html(out, report, rig_views, examples, title="first")
+    assert got == out and sorted(p.name for p in tmp_path.iterdir()) == ["report.html"]
+    assert "<title>first</title>" in out.read_text(encoding="utf-8")
+    write_html(out, report, None, title="second")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.html"]
+    text = out.read_text(encoding="utf-8")
+    assert "<title>second</title>" in text and "<title>first</title>" not in text
+    # a failing render leaves the old file and no temp file behind
+    with pytest.raises(ImageError):
+        write_html(out, report, rig_views, {"view_00": [np.zeros((3, 3), np.float32)]})
+    assert out.read_text(encoding="utf-8") == text and len(list(tmp_path.iterdir())) == 1
+    with pytest.raises(ConfigError, match="does not exist"):
+        write_html(tmp_path / "nope" / "r.html", report, rig_views)
