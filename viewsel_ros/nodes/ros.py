@@ -76,15 +76,23 @@ def rgb_to_image(rgb: np.ndarray, stamp_ns_: int, frame_id: str, encoding: str =
     msg = Image(header=Header(stamp=to_stamp(stamp_ns_), frame_id=frame_id), height=int(f["height"]),
                 width=int(f["width"]), encoding=str(f["encoding"]), is_bigendian=int(f["is_bigendian"]),
                 step=int(f["step"]))
-    msg.data = array.array("B", memoryview(np.ascontiguousarray(f["data"])).cast("B"))
+    msg.data = _byte_array(f["data"])
     return msg
 
 
 def rgb_to_compressed(rgb: np.ndarray, stamp_ns_: int, frame_id: str, fmt: str = "jpeg") -> CompressedImage:
     fmt_str, data = encode_compressed(rgb, fmt)
     msg = CompressedImage(header=Header(stamp=to_stamp(stamp_ns_), frame_id=frame_id), format=fmt_str)
-    msg.data = array.array("B", memoryview(np.ascontiguousarray(data)).cast("B"))
+    msg.data = _byte_array(data)
     return msg
+
+
+def _byte_array(data: np.ndarray) -> array.array:
+    """``array.array('B')`` of ``data``'s bytes in one memcpy (``array.array('B', memoryview)``
+    iterates per byte: ~100× slower for a 640×480 image)."""
+    out = array.array("B")
+    out.frombytes(memoryview(np.ascontiguousarray(data)).cast("B"))
+    return out
 
 
 # ----------------------------------------------------------------------------- poses
@@ -110,14 +118,24 @@ Check = Callable[[Any], str]  # returns "" when the value is fine, else the reas
 
 
 def declare(node: Node, name: str, default: Any, description: str, *, read_only: bool = False,
-            check: Check | None = None) -> Any:
+            check: Check | None = None, dynamic_typing: bool = False) -> Any:
     """Declare a parameter with a descriptor; returns its value. A bad start value raises
-    ``ValueError`` with the parameter name and the reason."""
+    ``ValueError`` with the parameter name and the reason.
+
+    ``dynamic_typing`` lets the value's type differ from the default's (e.g. ``-p timeout:=5``, an
+    integer, for a float parameter); ``check`` must then check the type. A value of the wrong type
+    for a statically typed parameter is also reported as ``ValueError`` (not rclpy's exception).
+    """
+    from rclpy.exceptions import ParameterException
+
     kwargs: dict[str, Any] = {}
-    if default is None:
+    if default is None or dynamic_typing:
         kwargs["dynamic_typing"] = True
-    node.declare_parameter(name, default if default is not None else Parameter.Type.NOT_SET,
-                           ParameterDescriptor(description=description, read_only=read_only, **kwargs))
+    try:
+        node.declare_parameter(name, default if default is not None else Parameter.Type.NOT_SET,
+                               ParameterDescriptor(description=description, read_only=read_only, **kwargs))
+    except ParameterException as exc:
+        raise ValueError(f"parameter {name!r}: {exc}") from None
     value = node.get_parameter(name).value
     if check is not None:
         reason = check(value)
@@ -157,6 +175,79 @@ def probability(v: Any) -> str:
     return "" if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 else "must be in [0, 1]"
 
 
+def integer_in(low: int, high: int | None = None) -> Check:
+    """An integer (not bool) in ``[low, high]`` (no upper bound when ``high`` is None)."""
+    def check(v: Any) -> str:
+        ok = isinstance(v, int) and not isinstance(v, bool) and v >= low and (high is None or v <= high)
+        return "" if ok else (f"must be an integer in [{low}, {high}]" if high is not None
+                              else f"must be an integer >= {low}")
+    return check
+
+
+def a_string(v: Any) -> str:
+    return "" if isinstance(v, str) else "must be a string"
+
+
+# ----------------------------------------------------------------------------- waiting (async)
+_steady_clock: Any = None
+
+
+def steady_clock() -> Any:
+    """A steady (monotonic) rclpy clock: timeouts that neither sim time nor clock jumps stretch."""
+    global _steady_clock
+    if _steady_clock is None:
+        from rclpy.clock import Clock, ClockType
+
+        _steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+    return _steady_clock
+
+
+async def wait_for(node: Node, future: Any, timeout_s: float, callback_group: Any = None) -> bool:
+    """Await an rclpy ``Future`` for at most ``timeout_s`` seconds (steady clock), inside an
+    ``async def`` callback. Returns whether the future is done; on a timeout the future is left
+    as it is (cancel it if no answer is wanted any more).
+
+    The deadline is a one-shot timer of ``node`` in ``callback_group`` (which must be able to run
+    while the awaiting callback runs: not that callback's mutually exclusive group). Both the timer
+    and the future's completion wake the executor, so nothing polls.
+    """
+    from rclpy.task import Future
+
+    if future.done() or timeout_s <= 0:
+        return bool(future.done())
+    gate = Future()
+
+    def release(*_: Any) -> None:
+        if not gate.done():
+            gate.set_result(None)
+        executor = node.executor
+        if executor is not None:
+            executor.wake()
+
+    timer = node.create_timer(float(timeout_s), release, callback_group=callback_group, clock=steady_clock())
+    future.add_done_callback(release)
+    try:
+        await gate
+    finally:
+        # also runs when an abandoned coroutine is closed at shutdown (GeneratorExit), when the
+        # timer or the node may already be destroyed: then there is nothing left to clean
+        try:
+            timer.cancel()
+            node.destroy_timer(timer)
+        except Exception:
+            pass
+        future.remove_done_callback(release)
+    return bool(future.done())
+
+
+async def sleep(node: Node, seconds: float, callback_group: Any = None) -> None:
+    """``await sleep(node, s)`` inside an ``async def`` callback: lets the executor run other
+    callbacks meanwhile (``time.sleep`` would block it). See :func:`wait_for` for the group."""
+    from rclpy.task import Future
+
+    await wait_for(node, Future(), seconds, callback_group)
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """The small ``main()`` every node uses: init, build, spin; exit 0 on Ctrl-C / shutdown,
     1 with one clear line when the node cannot start (bad model, bad parameter)."""
@@ -175,6 +266,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
         except (ViewselError, ValueError) as exc:
             print(f"viewsel_ros: cannot start: {exc}", file=sys.stderr, flush=True)
             return 1
+        except KeyboardInterrupt:  # Ctrl-C while the node was still starting (model loading)
+            return 0
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         try:

@@ -1,0 +1,13 @@
+# verifier for a FIXED RIG: one camera per view, publishing on the topics named in the bundle's
+# views file (remap them if your drivers use other names, e.g. -r /viewsel/view_00/image:=/cam0/image_raw).
+# On task_done (or a verify call) the first image of each needed view stamped after the trigger is used.
+#   ros2 run viewsel_ros verifier --ros-args --params-file config/verifier.fixed_rig.yaml -p model_dir:=/path/to/model
+/**:
+  ros__parameters:
+    camera_topic: ""          # fixed rig
+    image_type: raw           # or compressed (then the bundle's topics must carry CompressedImage)
+    image_timeout_s: 1.0      # cameras at >= 10 Hz: one second without a fresh image is a fault
+    min_confidence: 0.0
+    max_views: 0              # the bundle's budget
+    camera_reliability: best_effort
+    camera_depth: 5
