@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXECUTABLES = ["viewsel"]
+EXECUTABLES = ["viewsel", "verifier", "collector", "replay_rig"]
 
 
 @pytest.fixture(scope="module")
@@ -53,3 +53,50 @@ def test_installed_executable_runs_from_install_space(colcon_install, tmp_path):
     probe = subprocess.run([sys.executable, "-c", "import viewsel_ros; print(viewsel_ros.__file__)"],
                            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=60)
     assert str(site) in probe.stdout, probe.stdout + probe.stderr
+
+
+def test_installed_verifier_runs_over_dds_and_stops_on_sigint(colcon_install, tmp_path):
+    """`ros2 run viewsel_ros verifier` = lib/viewsel_ros/verifier: start that file as a real process
+    (from the install space, not the source tree) and drive it from this process over DDS."""
+    import signal
+
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from rigs import Executive, FixedRigCamera, RosHarness, Scene
+    from viewsel_ros.cli import main as cli_main
+    from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag
+
+    views = default_views(n_rings=1, per_ring=2, generic=False)
+    config, _ = write_drawn_bag(tmp_path / "bag", trials=12, seed=5, views=views)
+    config.save(tmp_path / "views.yaml")
+    assert cli_main(["train", str(tmp_path / "bag"), "--views", str(tmp_path / "views.yaml"), "--out",
+                     str(tmp_path / "model"), "--folds", "3", "--repeats", "1", "--cache", str(tmp_path / "c")]) == 0
+    site = next((colcon_install / "viewsel_ros" / "lib").glob("python3*/site-packages"))
+    env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(colcon_install / "viewsel_ros"),
+               PYTHONUNBUFFERED="1")
+    exe = colcon_install / "viewsel_ros" / "lib" / "viewsel_ros" / "verifier"
+    share = colcon_install / "viewsel_ros" / "share" / "viewsel_ros"
+    proc = subprocess.Popen([str(exe), "--ros-args", "--params-file", str(share / "config" / "verifier.yaml"),
+                             "-p", f"model_dir:={tmp_path / 'model'}"],
+                            env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _, images = DrawnRig(views, occlusion_rate=0.0, seed=8).trial("success")
+        with RosHarness() as h:
+            cam = FixedRigCamera(config, Scene(images), context=h.context)
+            ex = Executive(context=h.context)
+            h.spin(cam, ex)
+            ex.wait_connected(timeout=30.0, cameras=list(cam.pubs.values()))
+            ex.trigger("installed_1")
+            status = ex.wait_verdict("installed_1", 20.0)
+            assert status.name == "viewsel/installed_1"
+            assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR), status.message
+            reply = ex.call_verify(timeout=20.0)
+            assert reply.message.split()[0] in ("success", "failure"), reply.message
+            assert not h.errors
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
