@@ -236,3 +236,39 @@ def test_check_arrays_catches_truncated_weights() -> None:
     arrays = SVMDetector().fit(X, y).to_arrays()
     with pytest.raises(BundleError, match=r"mean has shape \(120,\) \(float64\), expected \(100,\) floats"):
         SVMDetector.check_arrays(dict(arrays, coef=arrays["coef"][:, :100]))
+
+
+def test_fold_grams_of_many_views_equal_one_view_at_a_time() -> None:
+    from viewsel_ros.detectors import fold_grams, fold_grams_views
+
+    rng = np.random.default_rng(8)
+    X = rng.standard_normal((23, 3, 50))
+    X[:, 1, 7] = 4.0  # a constant feature (scale 1) in one view
+    folds = list(StratifiedKFold(4, shuffle=True, random_state=0).split(np.zeros(23), np.arange(23) % 2))
+    Ktr_v, Kte_v = fold_grams_views(X, folds)
+    for c in range(3):
+        Ktr, Kte = fold_grams(X[:, c, :], folds, gram="direct")
+        for f in range(4):
+            np.testing.assert_allclose(Ktr_v[f][c], Ktr[f], rtol=1e-12, atol=1e-9)
+            np.testing.assert_allclose(Kte_v[f][c], Kte[f], rtol=1e-12, atol=1e-9)
+    with pytest.raises(DataError, match="fold 0 indexes trials outside 0..22"):
+        fold_grams_views(X, [(np.array([0, 30]), np.array([1]))])
+
+
+def test_solve_shared_grams_plain_and_balanced_match_libsvm() -> None:
+    from viewsel_ros.detectors import solve_shared_grams
+
+    X, y = _binary(m=30)
+    Z = (X - X.mean(axis=0)) / np.where(X.std(axis=0) > 1e-9, X.std(axis=0), 1.0)
+    K = Z @ Z.T
+    ypm = np.where(y == "success", 1.0, -1.0)
+    labels = np.stack([ypm, np.roll(ypm, 3), np.where(np.arange(30) < 22, 1.0, -1.0)])  # 3 label vectors, 1 Gram
+    for balanced in (False, True):
+        alpha, b = solve_shared_grams(K[None], np.zeros(3, dtype=int), labels, np.ones((3, 30), bool),
+                                      C=1.0, tol=1e-6, balanced=balanced)
+        for p in range(3):
+            ref = SVC(kernel="precomputed", C=1.0, tol=1e-6,
+                      class_weight="balanced" if balanced else None).fit(K, labels[p])
+            np.testing.assert_allclose(K @ (alpha[p] * labels[p]) + b[p], ref.decision_function(K), atol=1e-4)
+    one = solve_shared_grams(K[None], np.zeros(1, dtype=int), np.ones((1, 30)), np.ones((1, 30), bool))
+    assert np.all(one[0] == 0) and one[1][0] == 1.0  # one label only: alpha 0, b = that label

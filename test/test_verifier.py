@@ -45,27 +45,48 @@ MSG = re.compile(r"^(?P<outcome>success|failure) iov=(?P<iov>-|view_\d\d) ocv=(?
 # ----------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def bundles(tmp_path_factory):
-    """A static bundle trained by `viewsel train`, and an active one: the trained one if train
-    produced an IOV, else the same bundle with an IOV (the last-ranked view) and a budget of 2."""
+    """The bundle `viewsel train` wrote, as a static one and as an active one (budget 2).
+
+    train stores the active selector in every bundle and records the mode the nested CV figures
+    support; whichever it chose here, the two copies fix the mode the tests need (a manifest's
+    mode is the user's to change)."""
     base = tmp_path_factory.mktemp("verifier")
     config, _ = write_drawn_bag(base / "bag", trials=TRIALS, seed=3, views=VIEWS)
     config.save(base / "views.yaml")
-    static = base / "model"
-    assert cli_main(["train", str(base / "bag"), "--views", str(base / "views.yaml"), "--out", str(static),
+    trained_dir = base / "model"
+    assert cli_main(["train", str(base / "bag"), "--views", str(base / "views.yaml"), "--out", str(trained_dir),
                      "--folds", "3", "--repeats", "1", "--cache", str(base / "cache")]) == 0
-    trained = Bundle.load(static)
-    if trained.selection.get("iov"):
-        active, derived = static, False
-    else:
-        active, derived = base / "active", True
-        shutil.copytree(static, active)
-        m = yaml.safe_load((active / "manifest.yaml").read_text())
-        m["selection"].update(mode="active", iov=m["selection"]["ranking"][-1], fallback_budget=2,
-                              fallback_threshold=0.9)
-        (active / "manifest.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
+    trained = Bundle.load(trained_dir)
+    assert trained.selection.get("iov"), "train stores the active selector (IOV) in every bundle"
+
+    def with_mode(name: str, **selection) -> Path:
+        d = base / name
+        shutil.copytree(trained_dir, d)
+        m = yaml.safe_load((d / "manifest.yaml").read_text())
+        m["selection"].update(selection)
+        (d / "manifest.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
+        return d
+
+    static = with_mode("static", mode="static", fallback_budget=1)
+    _drop_active_selector(static)  # a static-only bundle (as before issue 3) stays valid
+    active = with_mode("active", mode="active+fallback", fallback_budget=2)
+    derived = trained.selection["mode"] != "active+fallback"
     assert VerifierModel(active).iov
     return {"static": static, "active": active, "derived_active": derived, "config": config,
             "ranking": list(trained.selection["ranking"])}
+
+
+def _drop_active_selector(d: Path) -> None:
+    from viewsel_ros.bundle import sha256_bytes_of
+
+    with np.load(d / "weights.npz", allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files if not k.startswith("active/")}
+    np.savez(d / "weights.npz", **arrays)
+    m = yaml.safe_load((d / "manifest.yaml").read_text())
+    for key in ("iov", "iov_features", "fallback_threshold"):
+        m["selection"].pop(key, None)
+    m["weights"]["sha256"] = sha256_bytes_of(d / "weights.npz")
+    (d / "manifest.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
 
 
 @pytest.fixture(scope="module")
@@ -243,8 +264,6 @@ def test_moving_camera_active_iov_then_ocv_with_settle(bundles, scenes):
             if f"stamp_{view}" in v:  # every image used was stamped >= answer + settle_s
                 assert int(v[f"stamp_{view}"]) >= t_answer + int(0.1e9)
         assert ex.wait_for(lambda: len(ex.ocv_poses) >= 1, 2.0)
-        if bundles["derived_active"]:
-            print("note: `viewsel train` gave no IOV yet; the active bundle was derived by adding one")
 
 
 def test_mode_static_overrides_an_active_bundle(bundles, scenes):

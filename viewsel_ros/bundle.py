@@ -59,7 +59,9 @@ class Bundle:
         detectors: {view name: arrays of the fitted detector (see ``detectors.SVMDetector.to_arrays``)}.
         selection: {mode, ranking: [view, ...], scores: {view: accuracy}, best_view, ...}.
         training: summary (trials, class_counts, fingerprint, cv figures).
-        extra_arrays: further named arrays (e.g. the active selector's SVMs), saved as they are.
+        active: arrays of the fitted active selector (``ActiveSelector.to_arrays``: the IOV, the
+            S_{v,iov} SVMs, fallback thresholds); empty for a static-only bundle.
+        extra_arrays: further named arrays, saved as they are.
     """
 
     views: ViewsConfig
@@ -70,6 +72,7 @@ class Bundle:
     detectors: dict[str, dict[str, np.ndarray]]
     selection: dict[str, Any]
     training: dict[str, Any] = field(default_factory=dict)
+    active: dict[str, np.ndarray] = field(default_factory=dict)
     extra_arrays: dict[str, np.ndarray] = field(default_factory=dict)
     created: str = ""
 
@@ -114,6 +117,8 @@ class Bundle:
             for view, arrs in self.detectors.items():
                 for key, value in arrs.items():
                     arrays[f"detector/{view}/{key}"] = np.asarray(value)
+            for key, value in self.active.items():
+                arrays[f"active/{key}"] = np.asarray(value)
             for key, value in self.extra_arrays.items():
                 arrays[f"extra/{key}"] = np.asarray(value)
             for key, value in arrays.items():
@@ -218,22 +223,44 @@ class Bundle:
         except (ValueError, OSError) as exc:
             raise BundleError(str(wpath), f"cannot be read without pickle ({exc})", "retrain with `viewsel train`") from None
         detectors: dict[str, dict[str, np.ndarray]] = {}
+        active: dict[str, np.ndarray] = {}
         extra: dict[str, np.ndarray] = {}
         for key, value in arrays.items():
             head, _, rest = key.partition("/")
             if head == "detector":
                 view, _, name = rest.partition("/")
                 detectors.setdefault(view, {})[name] = value
+            elif head == "active":
+                active[rest] = value
             elif head == "extra":
                 extra[rest] = value
+        from .linear import check_detector_arrays
+
         dim = feature_dims(spec)[kind]
         for view in views.names:
             if view not in detectors:
                 raise BundleError(f"{wpath}: detector/{view}", "is missing", "retrain with `viewsel train`")
-            detector_class(detector["type"]).check_arrays(detectors[view], classes, dim, f"{wpath}: detector/{view}")
+            check_detector_arrays(detectors[view], classes, dim, f"{wpath}: detector/{view}")
+        iov = selection.get("iov")
+        if selection["mode"] != "static" and not active:
+            raise BundleError(f"{where}: selection.mode", f"is {selection['mode']!r} but {WEIGHTS} holds no active "
+                              "selector", "retrain with `viewsel train`")
+        if active:
+            from .linear import check_active_arrays
+
+            iov_kind = selection.get("iov_features", kind)
+            if iov_kind not in FEATURE_KINDS:
+                raise BundleError(f"{where}: selection.iov_features", f"unknown feature kind {iov_kind!r}",
+                                  f"one of {FEATURE_KINDS}")
+            check_active_arrays(active, n_views=len(views.names), n_features=feature_dims(spec)[iov_kind],
+                                where=f"{wpath}: active")
+            if iov != views.names[int(active["iov"])]:
+                raise BundleError(f"{where}: selection.iov", f"{iov!r} differs from the stored selector's IOV "
+                                  f"{views.names[int(active['iov'])]!r}", "retrain with `viewsel train`")
         return cls(views=views, classes=tuple(classes), backbone=dict(backbone), feature_kind=kind,
                    detector=dict(detector), detectors=detectors, selection=dict(selection),
-                   training=dict(m.get("training") or {}), extra_arrays=extra, created=str(m.get("created", "")))
+                   training=dict(m.get("training") or {}), active=active, extra_arrays=extra,
+                   created=str(m.get("created", "")))
 
 
 def _plain(obj: Any) -> Any:
@@ -252,15 +279,6 @@ def _plain(obj: Any) -> Any:
 DETECTOR_TYPES = ("svm",)
 
 
-def detector_class(name: str) -> Any:
-    """The detector class stored under ``name`` in a manifest (imported only when needed)."""
-    if name == "svm":
-        from .detectors import SVMDetector
-
-        return SVMDetector
-    raise BundleError("detector.type", f"unknown detector {name!r}", f"one of {DETECTOR_TYPES}")
-
-
 # ------------------------------------------------------------------------- runtime
 @dataclass(frozen=True)
 class Outcome:
@@ -271,10 +289,6 @@ class Outcome:
     confidence: float
     probabilities: dict[str, float]
 
-    @property
-    def is_success(self) -> bool:
-        return self.outcome == "success"
-
 
 @dataclass(frozen=True)
 class RankedView:
@@ -283,7 +297,12 @@ class RankedView:
 
 
 class VerifierModel:
-    """The runtime face of a bundle: what the verifier node calls (no ROS inside).
+    """The runtime face of a bundle: what the verifier node calls (no ROS, no scikit-learn inside).
+
+    ``rank_views(iov_image)`` orders the views (Algorithm 2's scores from the IOV image in an
+    active bundle, cross-validated accuracy otherwise); ``classify(view, image)`` is that view's
+    detector; ``fuse`` combines several views' calibrated probabilities exactly as the evaluated
+    fallback does (:func:`viewsel_ros.linear.fuse_probas`).
 
     Args:
         bundle: a loaded :class:`Bundle` (or a path to one).
@@ -293,18 +312,30 @@ class VerifierModel:
     def __init__(self, bundle: Bundle | str | Path, threads: int = 2) -> None:
         from .backbone import Backbone, get_spec
         from .features import FeatureExtractor
+        from .linear import ActiveRuntime, LinearDetectorRuntime
 
         self.bundle = bundle if isinstance(bundle, Bundle) else Bundle.load(bundle)
-        self.backbone = Backbone(get_spec(self.bundle.backbone["name"]), threads=threads)
-        self.extractor = FeatureExtractor(self.backbone, kinds=(self.bundle.feature_kind,))
-        kind = detector_class(self.bundle.detector["type"])
-        self._detectors = {v: kind.from_arrays(a) for v, a in self.bundle.detectors.items()}
-        self._rois = {v.name: v.roi for v in self.bundle.views.views}
+        b = self.bundle
+        self.backbone = Backbone(get_spec(b.backbone["name"]), threads=threads)
+        self.iov_kind = str(b.selection.get("iov_features", b.feature_kind))
+        kinds = tuple(dict.fromkeys([b.feature_kind, self.iov_kind]))
+        self.extractor = FeatureExtractor(self.backbone, kinds=kinds)
+        self._detectors = {v: LinearDetectorRuntime.from_arrays(a, where=f"detector/{v}")
+                           for v, a in b.detectors.items()}
+        self._active = ActiveRuntime.from_arrays(b.active) if b.active else None
+        self._rois = {v.name: v.roi for v in b.views.views}
+        self._names = b.views.names
+        self.fusion = self._active.fusion if self._active is not None else "logsum"
 
     @property
     def mode(self) -> str:
         """The mode ``train`` chose: ``static``, ``active`` or ``active+fallback``."""
         return str(self.bundle.selection["mode"])
+
+    @property
+    def default_mode(self) -> str:
+        """The verifier's default: ``active`` when train chose active (with or without fallback)."""
+        return "static" if self.mode == "static" or self.iov is None else "active"
 
     @property
     def success_class(self) -> str:
@@ -313,60 +344,74 @@ class VerifierModel:
     @property
     def iov(self) -> str | None:
         """The information-optimizing view, or None for a static-only bundle."""
-        return self.bundle.selection.get("iov") or None
+        if self._active is None or not self._active.needs_iov_image:
+            return None
+        return self._names[self._active.iov]
 
     @property
     def max_views(self) -> int:
-        """Default fallback budget (views classified per verification)."""
+        """Default fallback budget (views classified per verification): the bundle's choice."""
         return int(self.bundle.selection.get("fallback_budget", 1))
 
-    @property
-    def fallback_threshold(self) -> float:
-        """Fused confidence below which the next-ranked view is taken."""
+    def threshold_for(self, budget: int) -> float:
+        """Fused confidence below which the next-ranked view is taken, for ``budget`` views."""
+        if budget <= 1:
+            return 0.0
+        if self._active is not None:
+            return self._active.threshold(min(int(budget), len(self._names)))
+        # a static-only bundle learned no threshold: a budget raised by the user is used in full
         return float(self.bundle.selection.get("fallback_threshold", 1.0))
+
+    @property
+    def views(self) -> list[str]:
+        return list(self._names)
 
     def pose(self, view: str):
         """The view's pose in the bundle's frame (None when unknown)."""
         return self.bundle.views.view(view).pose
 
-    def fuse(self, outcomes: list[Outcome]) -> Outcome:
-        """Fuse several views' calibrated probabilities (product rule: sum of log-probabilities)."""
-        if len(outcomes) == 1:
-            return outcomes[0]
-        classes = sorted(outcomes[0].probabilities)
-        logp = np.zeros(len(classes))
-        for o in outcomes:
-            logp += np.log(np.clip([o.probabilities[c] for c in classes], 1e-6, 1.0))
-        p = np.exp(logp - logp.max())
-        p /= p.sum()
-        k = int(np.argmax(p))
-        return Outcome(view="+".join(o.view for o in outcomes), outcome=classes[k], confidence=float(p[k]),
-                       probabilities={c: float(v) for c, v in zip(classes, p)})
-
-    @property
-    def views(self) -> list[str]:
-        return self.bundle.views.names
-
-    def features(self, view: str, image: np.ndarray) -> np.ndarray:
+    def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
         """The (D,) feature vector of ``image`` as seen by ``view`` (its roi applied)."""
         if view not in self._rois:
             raise BundleError("view", f"{view!r} is not a view of this model", f"one of {self.views}")
         out = self.extractor.extract([image], rois=[self._rois[view]])
-        return out[self.bundle.feature_kind][0]
+        return out[kind or self.bundle.feature_kind][0]
 
     def classify(self, view: str, image: np.ndarray) -> Outcome:
-        """Judge the outcome from ``view``'s image: class, calibrated confidence, probabilities."""
+        """Judge the outcome from ``view``'s image: the SVM's decision (what cross-validation
+        scored) and the calibrated probability of that class as its confidence."""
         x = self.features(view, image)[None]
         det = self._detectors[view]
-        # the outcome is the SVM's decision (what cross-validation scored); the calibrated
-        # probability of that class is its confidence
-        outcome = str(det.predict(x)[0])
+        dec = det.decision_function(x)
+        from .linear import decisions_to_index
+
+        k = int(decisions_to_index(dec)[0])
         proba = det.predict_proba(x)[0]
         classes = [str(c) for c in det.classes_]
-        return Outcome(view=view, outcome=outcome, confidence=float(proba[classes.index(outcome)]),
+        return Outcome(view=view, outcome=classes[k], confidence=float(proba[k]),
                        probabilities={c: float(p) for c, p in zip(classes, proba)})
 
     def rank_views(self, iov_image: np.ndarray | None = None) -> list[RankedView]:
-        """Views best first. A static bundle ranks by cross-validated accuracy (no image needed)."""
+        """Views best first: by the active selector's scores on the IOV image when given (and the
+        bundle has one), else by cross-validated accuracy (no image needed)."""
+        if iov_image is not None and self._active is not None and self.iov is not None:
+            x = self.features(self.iov, iov_image, kind=self.iov_kind)
+            scores = self._active.scores(x)
+            order = self._active.rank(x)
+            return [RankedView(self._names[int(i)], float(scores[int(i)])) for i in order]
         scores = self.bundle.selection.get("scores", {})
         return [RankedView(v, float(scores.get(v, 0.0))) for v in self.bundle.selection["ranking"]]
+
+    def fuse(self, outcomes: list[Outcome]) -> Outcome:
+        """Fuse several views' calibrated probabilities (the model's fusion rule; default the
+        product rule, a sum of clipped log-probabilities). One view: its own outcome."""
+        if len(outcomes) == 1:
+            return outcomes[0]
+        from .linear import fuse_probas
+
+        classes = sorted(outcomes[0].probabilities)
+        probas = np.array([[o.probabilities[c] for c in classes] for o in outcomes])
+        p = fuse_probas(probas, fusion=self.fusion)
+        k = int(np.argmax(p))
+        return Outcome(view="+".join(o.view for o in outcomes), outcome=classes[k], confidence=float(p[k]),
+                       probabilities={c: float(v) for c, v in zip(classes, p)})

@@ -4,7 +4,9 @@ Two faces, one solver:
 
 * :class:`SVMDetector` is the public, scikit-learn style estimator (``fit`` / ``predict`` /
   ``decision_function`` / ``predict_proba``) that the model bundle stores as plain arrays
-  (:meth:`SVMDetector.to_arrays`, :meth:`SVMDetector.from_arrays`, numpy-only prediction).
+  (:meth:`SVMDetector.to_arrays`, :meth:`SVMDetector.from_arrays`). Its prediction math is
+  :mod:`viewsel_ros.linear`'s (numpy only, no scikit-learn import), which
+  :class:`~viewsel_ros.linear.LinearDetectorRuntime` uses at run time on the same arrays.
 * :func:`oof_decisions` is the fast "fit and predict many folds" path used by cross-validation:
   it standardizes every fold on its own training rows, builds every fold's Gram matrix with a few
   large matrix products, and solves all the folds' SVM duals at once.
@@ -22,6 +24,9 @@ stopping rule and the same bias rule) vectorised over a batch of problems;
 it agrees with ``SVC(kernel="linear", class_weight="balanced")`` to the solver tolerance (see
 ``test/test_detectors.py``) and both faces use it, so CV figures and deployed detectors come from the
 same code.
+:func:`fold_grams`, :func:`fold_grams_views` and :func:`solve_shared_grams` expose the fold Gram
+matrices and the batched solver to callers that train many label vectors on shared features (the
+active selector's n SVMs per candidate view).
 
 Conventions: labels are class-name strings; ``classes_`` is sorted. Two classes use one decision
 function (positive means ``classes_[1]``); more classes use one-vs-rest, each binary problem
@@ -40,21 +45,33 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import StratifiedKFold
 
-from .errors import BundleError, ConfigError, DataError
+from .errors import ConfigError, DataError
+from .linear import (
+    SVM_ARRAYS_FORMAT,
+    check_detector_arrays,
+    decisions_to_index,
+    linear_decisions,
+    proba_from_decisions,
+    sigmoid,
+)
 
 __all__ = [
     "ARRAYS_FORMAT",
     "SVMDetector",
     "decisions_to_index",
+    "fold_grams",
+    "fold_grams_views",
     "oof_decisions",
+    "solve_shared_grams",
     "standardize_stats",
 ]
 
 #: Value of the ``format`` entry of :meth:`SVMDetector.to_arrays`.
-ARRAYS_FORMAT = "viewsel.svm/1"
+ARRAYS_FORMAT = SVM_ARRAYS_FORMAT
 
 _EPS = float(np.finfo(np.float64).eps)
 _TAU = 1e-12  # libsvm's TAU: curvature used when a pair's K_ii + K_jj - 2 K_ij <= 0
+_FAR = 1e300  # sentinel of masked entries in the SMO loop (finite, so 0 * _FAR == 0)
 _CALIBRATIONS = ("sigmoid", "none")
 # Memory budget (bytes) of one block of folds' Gram matrices in the fast path.
 _BLOCK_BYTES = 64 * 2**20
@@ -107,19 +124,6 @@ def standardize_stats(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mean = X.mean(axis=0)
     var = np.square(X - mean).mean(axis=0)
     return mean, _scale_from_var(var, mean, X.shape[0])
-
-
-def decisions_to_index(dec: np.ndarray) -> np.ndarray:
-    """Class indices from decision values shaped (n, n_outputs).
-
-    One output (two classes): index 1 where the value is > 0. Several outputs (one-vs-rest): the
-    index of the largest value.
-    """
-    dec = np.asarray(dec)
-    if dec.ndim == 1 or dec.shape[-1] == 1:
-        d = dec.reshape(dec.shape[0], -1)[:, 0] if dec.ndim > 1 else dec
-        return (d > 0).astype(np.intp)
-    return np.argmax(dec, axis=-1).astype(np.intp)
 
 
 def _binary_targets(y_idx: np.ndarray, n_classes: int) -> np.ndarray:
@@ -176,13 +180,19 @@ def _smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: n
     pos_act = y_act > 0
     dg = diag[k_act]
     r = np.arange(P)
+    # Masked entries get a -/+ _FAR sentinel instead of -/+inf: they are never selected while the
+    # set has a member, and a problem whose set is empty stops (its gap is < 0) either way, so the
+    # iterates are exactly libsvm's; arithmetic masking is ~10x faster than np.where here.
+    neg_act = ~pos_act
     for _ in range(max_iter):
-        up = np.where(pos_act, a < C_act, a > 0)
-        low = np.where(pos_act, a > 0, a < C_act)
-        F_up = np.where(up, Fa, -np.inf)
+        below_C = a < C_act
+        above_0 = a > 0
+        up = (pos_act & below_C) | (neg_act & above_0)
+        low = (pos_act & above_0) | (neg_act & below_C)
+        F_up = Fa - (~up) * _FAR
         i = np.argmax(F_up, axis=1)
         Fi = F_up[r, i]
-        F_low_min = np.where(low, Fa, np.inf).min(axis=1)
+        F_low_min = (Fa + (~low) * _FAR).min(axis=1)
         going = (Fi - F_low_min) >= tol
         if not going.all():
             done = ~going
@@ -192,16 +202,19 @@ def _smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: n
             if keep.size == 0:
                 act = keep
                 break
-            act, k_act, y_act, C_act, pos_act, dg = (act[keep], k_act[keep], y_act[keep], C_act[keep],
-                                                     pos_act[keep], dg[keep])
+            act, k_act, y_act, C_act, pos_act, neg_act, dg = (act[keep], k_act[keep], y_act[keep], C_act[keep],
+                                                              pos_act[keep], neg_act[keep], dg[keep])
             a, Fa, low, i, Fi = a[keep], Fa[keep], low[keep], i[keep], Fi[keep]
             r = np.arange(act.size)
         Ki = K[k_act, i, :]
         Kii = dg[r, i]
         quad = Kii[:, None] + dg - 2.0 * Ki
-        quad = np.where(quad > 0, quad, _TAU)
+        quad[r, i] = _TAU  # K_ii + K_ii - 2 K_ii is exactly 0
+        nonpos = quad <= 0
+        if nonpos.any():
+            quad[nonpos] = _TAU
         gd = Fi[:, None] - Fa
-        obj = np.where(low & (gd > 0), -(gd * gd) / quad, np.inf)
+        obj = -(gd * gd) / quad + (~(low & (gd > 0))) * _FAR
         j = np.argmin(obj, axis=1)
         t_star = gd[r, j] / quad[r, j]
         yi, yj = y_act[r, i], y_act[r, j]
@@ -425,6 +438,102 @@ def oof_decisions(X: np.ndarray, y_idx: np.ndarray, n_classes: int,
     return out
 
 
+def fold_grams(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]], gram: str = "auto"
+               ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Standardized Gram matrices of every fold: ``([Ktr], [Kte])``.
+
+    Fold f standardizes on its training rows T only; ``Ktr = Z_T Z_T^T``, ``Kte = Z_S Z_T^T``
+    (S: its test rows). The same matrices :func:`oof_decisions` solves on, for callers that train
+    several label vectors on one set of features (the active selector's n SVMs per candidate).
+
+    Args:
+        X: (m, D) features.
+        folds: ``(train_idx, test_idx)`` pairs indexing the rows of ``X``.
+        gram: ``"auto"``, ``"pairs"`` or ``"direct"``.
+
+    Raises:
+        DataError: bad shapes, non-finite features, folds outside the rows.
+    """
+    where = "fold Gram matrices"
+    Xf = _as_2d(X, where)
+    fl = _fold_index(folds, Xf.shape[0], where)
+    Ktr: list[np.ndarray] = []
+    Kte: list[np.ndarray] = []
+    for _, a, b in _fold_kernels(Xf, fl, gram):
+        Ktr.extend(a)
+        Kte.extend(b)
+    return Ktr, Kte
+
+
+def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]]
+                     ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Standardized fold Gram matrices of several feature sets at once (one per view).
+
+    The same matrices as :func:`fold_grams` on ``X[:, c, :]`` for every c (standardization on
+    each fold's training rows, constant features scaled by 1), built with one batched product per
+    fold: the fast path for a few folds over many views (the active selector's error estimate).
+
+    Args:
+        X: (m, n, D) features of n views.
+        folds: ``(train_idx, test_idx)`` pairs indexing the m rows.
+
+    Returns:
+        ``([Ktr], [Kte])``, one entry per fold: (n, n_train, n_train) and (n, n_test, n_train).
+
+    Raises:
+        DataError: bad shapes or folds.
+    """
+    A = np.asarray(X, dtype=np.float64)
+    if A.ndim != 3:
+        raise DataError("fold Gram matrices", f"features must be (trials, views, D), got {A.shape}",
+                        "stack the views' features")
+    fl = _fold_index(folds, A.shape[0], "fold Gram matrices")
+    V = np.ascontiguousarray(A.transpose(1, 0, 2))  # (n, m, D): one view's trials contiguous
+    Ktr: list[np.ndarray] = []
+    Kte: list[np.ndarray] = []
+    for tr, te in fl:
+        Zt = V[:, tr, :]  # (n, t, D), a copy
+        mean = Zt.mean(axis=1)
+        Zt -= mean[:, None, :]
+        var = np.square(Zt).mean(axis=1)
+        scale = _scale_from_var(var, mean, tr.size)[:, None, :]
+        Zt /= scale
+        Zs = (V[:, te, :] - mean[:, None, :]) / scale
+        ZtT = Zt.transpose(0, 2, 1)
+        Ktr.append(np.matmul(Zt, ZtT))
+        Kte.append(np.matmul(Zs, ZtT))
+    return Ktr, Kte
+
+
+def solve_shared_grams(K: np.ndarray, kof: np.ndarray, ypm: np.ndarray, valid: np.ndarray, *, C: float = 1.0,
+                       tol: float = 1e-3, balanced: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Solve a batch of binary linear-SVM duals, several problems per Gram matrix.
+
+    The solver both :class:`SVMDetector` and :func:`oof_decisions` use (libsvm's SMO, batched).
+
+    Args:
+        K: (B, n, n) Gram matrices (zero-padded beyond each problem's trials).
+        kof: (P,) index into ``K`` of each problem.
+        ypm: (P, n) targets ±1 (anything on padding).
+        valid: (P, n) which entries are real trials of the problem.
+        C: regularisation of the hinge loss.
+        tol: solver tolerance.
+        balanced: weigh the two sides equally in total (``class_weight="balanced"``); False gives
+            every trial the weight C (a plain C-SVM).
+
+    Returns:
+        ``(alpha, b)``: (P, n) dual coefficients (0 on padding) and (P,) intercepts; the decision of
+        problem p on a point with Gram row ``k`` (length n) is ``k @ (alpha[p] * ypm[p]) + b[p]``. A
+        problem whose valid targets are all one sign gets alpha = 0 and b = that sign.
+    """
+    ypm = np.where(valid, np.asarray(ypm, dtype=np.float64), 1.0)
+    if balanced:
+        Cb = _balanced_C(ypm, valid, float(C))
+    else:
+        Cb = np.where(valid, float(C), 0.0)
+    return _smo(np.asarray(K, dtype=np.float64), np.asarray(kof, dtype=np.intp), ypm, Cb, valid, float(tol))
+
+
 # ----------------------------------------------------------------------------- calibration
 def _platt(f: np.ndarray, positive: np.ndarray, max_iter: int = 100) -> tuple[float, float]:
     """Platt scaling (Lin, Lin & Weng 2007): ``P(positive | f) = 1 / (1 + exp(-(a f + b)))``.
@@ -484,8 +593,7 @@ def _platt(f: np.ndarray, positive: np.ndarray, max_iter: int = 100) -> tuple[fl
     return -A, -B
 
 
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    return np.exp(-np.logaddexp(0.0, -z))
+_sigmoid = sigmoid  # kept for callers of the old private name
 
 
 # ----------------------------------------------------------------------------- estimator
@@ -617,7 +725,7 @@ class SVMDetector(ClassifierMixin, BaseEstimator):
         if Xf.shape[1] != self.coef_.shape[1]:
             raise DataError("SVMDetector", f"features have {Xf.shape[1]} dimensions, the detector expects "
                             f"{self.coef_.shape[1]}", "use the feature kind the detector was trained on")
-        d = ((Xf - self.mean_) / self.scale_) @ self.coef_.T + self.intercept_
+        d = linear_decisions(Xf, self.mean_, self.scale_, self.coef_, self.intercept_)
         return d[:, 0] if d.shape[1] == 1 else d
 
     def predict(self, X: Any) -> np.ndarray:
@@ -628,12 +736,7 @@ class SVMDetector(ClassifierMixin, BaseEstimator):
     def predict_proba(self, X: Any) -> np.ndarray:
         """Calibrated class probabilities, (n, n_classes), rows sum to 1, columns in ``classes_`` order."""
         d = self.decision_function(X)
-        if d.ndim == 1:
-            p1 = _sigmoid(self.calib_a_[0] * d + self.calib_b_[0])
-            return np.column_stack([1.0 - p1, p1])
-        p = _sigmoid(self.calib_a_ * d + self.calib_b_)
-        p = np.maximum(p, 1e-300)
-        return p / p.sum(axis=1, keepdims=True)
+        return proba_from_decisions(d[:, None] if d.ndim == 1 else d, self.calib_a_, self.calib_b_)
 
     # -- plain arrays (model bundle)
     _ARRAY_KEYS = ("format", "classes", "mean", "scale", "coef", "intercept", "calib_a", "calib_b",
@@ -673,36 +776,7 @@ class SVMDetector(ClassifierMixin, BaseEstimator):
         Raises:
             BundleError: a key is missing, a shape or value is inconsistent.
         """
-        fix = "retrain with `viewsel train`"
-        missing = [k for k in cls._ARRAY_KEYS if k not in d]
-        if missing:
-            raise BundleError(where, f"lacks the arrays {missing}", fix)
-        if str(np.asarray(d["format"])) != ARRAYS_FORMAT:
-            raise BundleError(where, f"has format {str(np.asarray(d['format']))!r}, expected {ARRAYS_FORMAT!r}", fix)
-        cl = np.asarray(d["classes"])
-        if cl.dtype.kind != "U" or cl.ndim != 1 or cl.size < 2:
-            raise BundleError(where, f"classes must be a 1-D unicode array of >= 2 names, got {cl.dtype} "
-                              f"{cl.shape}", fix)
-        if classes is not None and [str(c) for c in cl] != [str(c) for c in classes]:
-            raise BundleError(where, f"classes {cl.tolist()} differ from the model's {list(classes)}", fix)
-        n_out = 1 if cl.size == 2 else cl.size
-        coef = np.asarray(d["coef"])
-        if coef.ndim != 2 or coef.shape[0] != n_out:
-            raise BundleError(where, f"coef has shape {coef.shape}, expected ({n_out}, D)", fix)
-        D = coef.shape[1]
-        if n_features is not None and D != int(n_features):
-            raise BundleError(where, f"coef has shape {coef.shape}: {D} features, but the model's feature kind "
-                              f"has {n_features}", fix)
-        for key, shape in (("mean", (D,)), ("scale", (D,)), ("intercept", (n_out,)),
-                           ("calib_a", (n_out,)), ("calib_b", (n_out,))):
-            arr = np.asarray(d[key])
-            if arr.shape != shape or arr.dtype.kind != "f":
-                raise BundleError(where, f"{key} has shape {arr.shape} ({arr.dtype}), expected {shape} floats", fix)
-        for key in ("coef", "mean", "scale", "intercept", "calib_a", "calib_b"):
-            if not np.isfinite(np.asarray(d[key])).all():
-                raise BundleError(where, f"{key} contains NaN or infinity", fix)
-        if (np.asarray(d["scale"]) <= 0).any():
-            raise BundleError(where, "scale has non-positive entries", fix)
+        check_detector_arrays(d, classes, n_features, where, keys=cls._ARRAY_KEYS)
 
     @classmethod
     def from_arrays(cls, d: Mapping[str, np.ndarray]) -> SVMDetector:

@@ -84,14 +84,17 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
 
 
 def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
-             detectors: Sequence[str] = DETECTORS, kinds: Sequence[str] | None = None,
+             detectors: Sequence[str] = DETECTORS, kinds: Sequence[str] | None = None, active: bool = True,
              progress: Progress | None = None) -> dict[str, Any]:
     """The cross-validation report (schema ``viewsel.report/1``) of a loaded data set.
 
-    The first feature kind fills ``detectors``; when several kinds were loaded, every kind's
-    figures are also given under ``features_compared`` (same paired splits).
+    The first feature kind fills ``detectors`` (static selection) and ``active`` (two-stage
+    IOV → OCV selection with fallback, nested, on the same splits) and ``mode`` (which of
+    static / active / active+fallback the figures support); when several kinds were loaded,
+    every kind's static figures are also given under ``features_compared`` (same paired splits).
     """
-    from .evaluation import build_report, evaluate_static, make_splits
+    from .evaluation import build_report, evaluate_active, evaluate_static, make_splits
+    from .selection import select_mode
 
     ds = loaded.dataset
     kinds = list(kinds or ds.features)
@@ -105,8 +108,25 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     for kind in kinds:
         per_kind[kind] = {d: evaluate_static(ds.X(kind), ds.labels, list(ds.views), splits, detector=d,
                                              seed=seed, progress=progress) for d in detectors}
+    t_static = time.perf_counter() - t0
+    active_results: dict[str, Any] = {}
+    if active and len(ds.views) >= 2:
+        X = ds.X(kinds[0])
+        for d in detectors:
+            active_results[d] = evaluate_active(X, ds.labels, list(ds.views), splits, detector=d,
+                                                static_result=per_kind[kinds[0]][d],
+                                                generic_views=loaded.config.generic_views, seed=seed,
+                                                progress=progress)
     report = build_report(per_kind[kinds[0]], trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
-                          protocol={"folds": folds, "repeats": repeats, "seed": seed})
+                          protocol={"folds": folds, "repeats": repeats, "seed": seed},
+                          active=active_results or None)
+    if active_results:
+        det = detectors[0]
+        m = active_results[det]["mode"]
+        report["mode"] = {"chosen": m["mode"], "budget": int(m["budget"]), "reason": m["reason"], "detector": det}
+    else:
+        report["mode"] = {"chosen": "static", "budget": 1, "detector": detectors[0],
+                          "reason": "active selection not evaluated" if len(ds.views) >= 2 else "one view only"}
     report["features"] = kinds[0]
     report["class_counts"] = ds.class_counts()
     report["generic_views"] = loaded.config.generic_views
@@ -118,7 +138,8 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
             k: {d: {"best_view": r["best_view"], "best_view_accuracy": r["best_view_accuracy"],
                     "mean_view_accuracy": r["mean_view_accuracy"], "static_accuracy": r["static"]["accuracy"]}
                 for d, r in per_kind[k].items()} for k in kinds}
-    report["timing"] = {"load_s": round(loaded.seconds, 3), "cv_s": round(time.perf_counter() - t0, 3)}
+    report["timing"] = {"load_s": round(loaded.seconds, 3), "static_cv_s": round(t_static, 3),
+                        "cv_s": round(time.perf_counter() - t0, 3)}
     report["note"] = (f"accuracies are means over {repeats} repeats of the same (paired) stratified "
                       f"{folds}-fold splits; with a few dozen trials one repeat swings by about ±5 points")
     return report
@@ -144,6 +165,24 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     per_view = det_report["per_view"]
     ranking = list(det_report["ranking"])
     params = SVMDetector(random_state=seed).get_params()
+    mode = report["mode"]
+    selection: dict[str, Any] = {
+        "mode": mode["chosen"], "mode_reason": mode["reason"], "fallback_budget": int(mode["budget"]),
+        "ranking": ranking, "best_view": ranking[0],
+        "scores": {v: per_view[v]["accuracy"] for v in ds.views},
+        "static_accuracy": det_report["static"]["accuracy"]}
+    active_arrays: dict[str, np.ndarray] = {}
+    if "active" in report:
+        from .evaluation import fit_active
+
+        selector, _ = fit_active(X, ds.labels, folds=folds, seed=seed, detector=detector)
+        active_arrays = selector.to_arrays()
+        act = report["active"][detector]
+        selection.update(iov=ds.views[selector.iov_], iov_features=kind, active_accuracy=act["accuracy"],
+                         oracle_accuracy=act["oracle_accuracy"],
+                         fallback_accuracy={k: float(v) for k, v in act["fallback"].items()})
+        if int(mode["budget"]) >= 2:
+            selection["fallback_threshold"] = float(selector.thresholds_[int(mode["budget"]) - 1])
     bundle = Bundle(
         views=loaded.config, classes=ds.classes,
         backbone={"name": loaded.backbone.spec.name, "sha256": loaded.backbone.sha256,
@@ -152,15 +191,24 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
         feature_kind=kind,
         detector={"type": detector, "params": _plain_params(params)},
         detectors=detectors,
-        selection={"mode": "static", "ranking": ranking, "best_view": ranking[0],
-                   "scores": {v: per_view[v]["accuracy"] for v in ds.views},
-                   "static_accuracy": det_report["static"]["accuracy"]},
+        selection=selection,
+        active=active_arrays,
         training={"trials": ds.n_trials, "class_counts": ds.class_counts(), "fingerprint": ds.fingerprint,
                   "sources": sorted(set(ds.sources.tolist())), "cv": report["detectors"][detector],
-                  "protocol": report["protocol"], "dropped_trials": report["dropped_trials"]},
+                  "protocol": report["protocol"], "dropped_trials": report["dropped_trials"],
+                  "active": _active_summary(report.get("active", {}).get(detector)), "mode": report["mode"]},
     )
     path = bundle.save(out, overwrite=force)
     return path, report
+
+
+def _active_summary(act: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The nested active figures worth keeping in a bundle's manifest."""
+    if not act:
+        return None
+    keys = ("accuracy", "std", "iov", "iov_chosen", "ocv_counts", "oracle_accuracy", "static_accuracy",
+            "fallback", "mean_views_used", "generic_view_accuracy")
+    return {k: act[k] for k in keys if k in act}
 
 
 def _plain_params(params: dict[str, Any]) -> dict[str, Any]:

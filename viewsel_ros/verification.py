@@ -53,8 +53,9 @@ class RuntimeModel(Protocol):
 
     iov: str | None
     success_class: str
-    fallback_threshold: float
     max_views: int
+
+    def threshold_for(self, budget: int) -> float: ...
 
     def rank_views(self, iov_image: np.ndarray | None = None) -> list[Any]: ...
 
@@ -151,7 +152,7 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
     """
     t0 = time.perf_counter() if t0 is None else t0
     budget = max(1, int(max_views if max_views is not None else model.max_views))
-    threshold = model.fallback_threshold if fallback_threshold is None else float(fallback_threshold)
+    threshold = model.threshold_for(budget) if fallback_threshold is None else float(fallback_threshold)
     faults: list[str] = []
     failed: set[str] = set()
     iov = model.iov if mode == "active" else None

@@ -210,7 +210,7 @@ class VerifierNode(Node):
             "max_views": integer_in(0, n_views),
         }
         d = "default: active when the bundle has an IOV, else static"
-        declare(self, "mode", "active" if self.model.iov else "static",
+        declare(self, "mode", self.model.default_mode,
                 f"active (IOV image first, then the views it ranks) or static (views by CV accuracy); {d}.",
                 check=checks["mode"], dynamic_typing=True)
         camera_topic = declare(self, "camera_topic", "", "A moving camera's image topic; empty = a fixed rig "

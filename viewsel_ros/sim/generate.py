@@ -1,0 +1,359 @@
+"""The simulated-data generator: MuJoCo trials → a contract bag, its views file and its ground truth.
+
+``generate("insertion", 40, "bags/insertion_40", seed=0)`` runs 40 trials of the scene and writes
+
+* ``bags/insertion_40`` — a rosbag2 directory (MCAP) that follows the recording contract exactly
+  (:class:`viewsel_ros.bags.ContractWriter`: per trial a trigger with ``frame_id`` =
+  ``trial_NNNN``, one image per view, the outcome class name);
+* ``bags/insertion_40.views.yaml`` — the views file (names, topics, nominal camera poses in frame
+  ``world``, the generic view flagged), a *sibling* of the bag directory so the bag directory stays
+  exactly what ``ros2 bag record`` would write;
+* ``bags/insertion_40.truth.yaml`` — the ground truth: generator settings, MuJoCo version, the views'
+  geometry (ring, point of interest, distance, azimuth, elevation) and per trial the true state
+  (label, start offsets and tilt, final depth and tilt, ..., which views clutter hides the outcome
+  detail from).
+
+Nothing is written at these paths unless the whole run succeeds, and nothing is overwritten.
+
+Labels come from the physics. With ``balance=True`` (default) the generator steers the classes
+towards 50/50: each trial *aims* at the class that is behind so far (the scene's ``intent``); the
+recorded label is still the simulated outcome, so the counts are close to, not exactly, balanced.
+
+Determinism: the same arguments give the same trials, labels, states and — because MuJoCo's
+physics and its software (EGL/llvmpipe) rendering are deterministic on a given machine — the same
+image bytes. A different CPU or Mesa version may change the odd pixel, never a label.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..contract import ViewsConfig
+from ..errors import BagError, ConfigError, ViewselError
+from .mujoco_rig import MujocoScene, require_mujoco
+
+#: Scene names accepted by :func:`make_scene` (``two-sided`` is accepted for ``two_sided``).
+SCENE_NAMES: tuple[str, ...] = ("insertion", "two_sided")
+#: Image formats :func:`generate` writes.
+IMAGE_FORMATS: tuple[str, ...] = ("jpeg", "png", "rgb8")
+
+Progress = Callable[[int, int, str], None]
+
+
+def scene_class(name: str) -> type[MujocoScene]:
+    """The scene class for ``name`` (``insertion``, ``two_sided``).
+
+    Raises:
+        ConfigError: an unknown scene name, or MuJoCo is missing.
+    """
+    key = str(name).strip().lower().replace("-", "_")
+    if key not in SCENE_NAMES:
+        raise ConfigError("--scene", f"unknown scene {name!r}", f"use one of {list(SCENE_NAMES)}")
+    require_mujoco(f"scene {key!r}")
+    if key == "insertion":
+        from .insertion import InsertionScene
+
+        return InsertionScene
+    from .two_sided import TwoSidedScene
+
+    return TwoSidedScene
+
+
+def make_scene(name: str, *, seed: int = 0, width: int = 320, height: int = 240, **options: Any) -> MujocoScene:
+    """A scene instance by name (see :data:`SCENE_NAMES`); ``options`` go to the scene's constructor.
+
+    Options of ``insertion``: ``fine_classes`` (bool), ``clutter`` ((min, max) objects); of
+    ``two_sided``: ``clutter``; of both: ``views``, ``fovy``, ``jitter_mm``, ``jitter_deg``,
+    ``noise_std``.
+
+    Raises:
+        ConfigError: an unknown scene or option, or MuJoCo is missing.
+    """
+    cls = scene_class(name)
+    try:
+        return cls(seed=seed, width=width, height=height, **options)
+    except TypeError as exc:
+        raise ConfigError(f"scene {name!r}", f"bad option: {exc}",
+                          "see viewsel_ros.sim.generate.make_scene for the options") from None
+
+
+def sidecar_paths(out: str | Path) -> tuple[Path, Path]:
+    """The views file and ground-truth file written next to bag ``out``: ``<out>.views.yaml``, ``<out>.truth.yaml``."""
+    out = Path(out)
+    return out.with_name(out.name + ".views.yaml"), out.with_name(out.name + ".truth.yaml")
+
+
+@dataclass(frozen=True)
+class GeneratedBag:
+    """What :func:`generate` wrote, and how long it took.
+
+    Attributes:
+        bag: the rosbag2 directory.
+        views_file, truth_file: the sibling views file and ground-truth file.
+        config: the views file's contents.
+        scene: the scene name.
+        seed: the seed.
+        labels: the label of every trial, in order.
+        class_counts: ``{class: number of trials}``.
+        states: the per-trial true states (``to_dict()`` gives the ground-truth record).
+        physics_s, render_s, write_s: total seconds of physics, rendering (incl. noise) and
+            encoding + writing.
+        seconds: wall time of the whole run.
+    """
+
+    bag: Path
+    views_file: Path
+    truth_file: Path
+    config: ViewsConfig
+    scene: str
+    seed: int
+    labels: tuple[str, ...]
+    class_counts: dict[str, int]
+    states: tuple[Any, ...]
+    physics_s: float
+    render_s: float
+    write_s: float
+    seconds: float
+
+    @property
+    def trials(self) -> int:
+        return len(self.labels)
+
+    def summary(self) -> str:
+        """One paragraph for the CLI."""
+        n = max(self.trials, 1)
+        counts = ", ".join(f"{k} {v}" for k, v in sorted(self.class_counts.items()))
+        return (f"{self.trials} trials of scene {self.scene!r} (seed {self.seed}) × {len(self.config.views)} views "
+                f"→ {self.bag}\n  classes: {counts}\n  views file: {self.views_file}\n  ground truth: "
+                f"{self.truth_file}\n  per trial: physics {self.physics_s / n:.3f} s, "
+                f"render {self.render_s / n:.3f} s, "
+                f"write {self.write_s / n:.3f} s; total {self.seconds:.1f} s")
+
+
+def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int = 320, height: int = 240,
+             image_format: str = "jpeg", progress: Progress | None = None, *, jpeg_quality: int = 75,
+             balance: bool = True, scene_options: Mapping[str, Any] | None = None,
+             topic_prefix: str = "/viewsel") -> GeneratedBag:
+    """Simulate ``trials`` trials of ``scene`` and write the bag, its views file and its ground truth.
+
+    Args:
+        scene: a scene name (:data:`SCENE_NAMES`).
+        trials: number of trials (>= 1).
+        out: the bag directory to create; the views and truth files go next to it (:func:`sidecar_paths`).
+        seed: seed of the run (>= 0); the same arguments give the same bag.
+        width, height: image size.
+        image_format: ``jpeg`` (CompressedImage, default: small bags), ``png`` (lossless
+            CompressedImage) or ``rgb8`` (raw Image).
+        progress: called as ``progress(done, total, text)`` after every trial.
+        jpeg_quality: JPEG quality (1-100; default 75: a 40-trial bag of 21 views at 320×240 is about
+            8 MB, and the CNN features hardly change against 90).
+        balance: steer the classes towards 50/50 (see the module docstring); ``False``: every trial
+            aims at success or failure with probability 1/2.
+        scene_options: extra scene options (:func:`make_scene`), e.g. ``{"fine_classes": True}``.
+        topic_prefix: image topics are ``<prefix>/<view>/image``.
+
+    Returns:
+        A :class:`GeneratedBag`.
+
+    Raises:
+        ConfigError: bad arguments, an unknown scene or option, MuJoCo missing.
+        BagError: ``out`` or one of its sidecar files exists already.
+    """
+    from ..bags import ContractWriter
+
+    t_start = time.perf_counter()
+    if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
+        raise ConfigError("--trials", f"must be a whole number >= 1, got {trials!r}", "pass e.g. --trials 40")
+    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        raise ConfigError("--seed", f"must be a whole number >= 0, got {seed!r}", "pass e.g. --seed 0")
+    fmt = str(image_format).strip().lower()
+    if fmt == "jpg":
+        fmt = "jpeg"
+    if fmt not in IMAGE_FORMATS:
+        raise ConfigError("image_format", f"unknown image format {image_format!r}", f"use one of {list(IMAGE_FORMATS)}")
+    if not 1 <= int(jpeg_quality) <= 100:
+        raise ConfigError("jpeg_quality", f"must be 1..100, got {jpeg_quality!r}", "pass e.g. 90")
+    out = Path(out)
+    views_file, truth_file = sidecar_paths(out)
+    for p in (out, views_file, truth_file):
+        if p.exists() or p.is_symlink():
+            raise BagError(str(p), "exists already; the generator never overwrites",
+                           "choose a new --out or delete the old bag and its .views.yaml/.truth.yaml files")
+    sim = make_scene(scene, seed=seed, width=width, height=height, **dict(scene_options or {}))
+    try:
+        config = sim.views_config(topic_prefix=topic_prefix)
+        states: list[Any] = []
+        labels: list[str] = []
+        physics_s = render_s = write_s = 0.0
+        with ContractWriter(out, config, image_format=fmt, jpeg_quality=int(jpeg_quality)) as writer:
+            for i in range(trials):
+                intent = _intent(labels, sim) if balance else None
+                state = sim.run_trial(i, intent=intent)  # type: ignore[attr-defined]
+                t0 = time.perf_counter()
+                images = sim.render_views()
+                t1 = time.perf_counter()
+                trial_id = f"trial_{i:04d}"
+                writer.write_trial(trial_id, images, label=state.label)
+                t2 = time.perf_counter()
+                physics_s += state.physics_s
+                render_s += t1 - t0
+                write_s += t2 - t1
+                states.append(state)
+                labels.append(state.label)
+                if progress is not None:
+                    progress(i + 1, trials, f"{trial_id} {state.label}")
+        counts = dict(sorted(Counter(labels).items()))
+        config.save(views_file)
+        truth = _truth_document(sim, scene, seed, fmt, int(jpeg_quality), balance, out, views_file,
+                                states, counts, scene_options)
+        tmp = truth_file.with_name(truth_file.name + ".tmp")
+        tmp.write_text(yaml.safe_dump(truth, sort_keys=False, width=120, default_flow_style=None), encoding="utf-8")
+        tmp.replace(truth_file)
+    finally:
+        sim.close()
+    return GeneratedBag(bag=out, views_file=views_file, truth_file=truth_file, config=config, scene=sim.key,
+                        seed=seed, labels=tuple(labels), class_counts=counts, states=tuple(states),
+                        physics_s=physics_s, render_s=render_s, write_s=write_s,
+                        seconds=time.perf_counter() - t_start)
+
+
+def _intent(labels: list[str], sim: MujocoScene) -> str | None:
+    """Aim at the class that is behind (success vs. everything else); ``None`` (random) when even."""
+    ok = sum(1 for lab in labels if lab == "success")
+    bad = len(labels) - ok
+    if ok == bad:
+        return None
+    return "success" if ok < bad else "failure"
+
+
+def _truth_document(sim: MujocoScene, scene: str, seed: int, fmt: str, quality: int, balance: bool, out: Path,
+                    views_file: Path, states: list[Any], counts: dict[str, int],
+                    scene_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    import mujoco
+
+    options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dict(scene_options or {}).items()
+               if k != "views"}
+    return {
+        "scene": sim.key,
+        "seed": seed,
+        "trials": len(states),
+        "generator": {"module": "viewsel_ros.sim.generate", "mujoco": mujoco.__version__, "balance": balance,
+                      "scene_options": options,
+                      "command": f"viewsel simulate --scene {sim.key} --trials {len(states)} --out {out} --seed {seed}",
+                      "call": (f"generate({sim.key!r}, {len(states)}, {str(out)!r}, seed={seed}, width={sim.width}, "
+                               f"height={sim.height}, image_format={fmt!r}, jpeg_quality={quality}, balance={balance}"
+                               + (f", scene_options={options!r}" if options else "") + ")")},
+        "image": {"width": sim.width, "height": sim.height, "format": fmt,
+                  "jpeg_quality": quality if fmt == "jpeg" else None, "fovy_deg": sim.fovy,
+                  "camera_jitter": {"position_std_mm": sim.jitter_mm, "angle_std_deg": sim.jitter_deg},
+                  "noise_std_range": list(sim.noise_std)},
+        "bag": out.name,
+        "views_file": views_file.name,
+        "classes": list(sim.classes),
+        "class_counts": counts,
+        "views": [v.to_dict() for v in sim.views],
+        "trial_states": [{"trial": f"trial_{s.trial:04d}", **s.to_dict()} for s in states],
+    }
+
+
+def write_montage(scene: str, path: str | Path, *, seed: int = 0, trial: int = 0, columns: int = 6,
+                  width: int = 320, height: int = 240, scene_options: Mapping[str, Any] | None = None,
+                  noise: bool = True, **trial_options: Any) -> Any:
+    """Render trial ``trial`` of ``scene`` from every view and save the tiles as one PNG at ``path``.
+
+    Args:
+        scene: a scene name.
+        path: the PNG to write.
+        seed, trial: which trial; with ``intent=`` the intent the bag's ground truth records for
+            it, the montage shows exactly trial ``trial`` of the bag generated with ``seed``.
+        columns: tiles per row.
+        width, height: tile size.
+        scene_options: scene options (:func:`make_scene`).
+        noise: add the trial's pixel noise (``False``: clean tiles, a much smaller PNG).
+        **trial_options: passed to the scene's ``run_trial`` (e.g. ``intent="failure"``).
+
+    Returns:
+        The trial's true state.
+    """
+    import cv2
+
+    from .mujoco_rig import montage
+
+    with make_scene(scene, seed=seed, width=width, height=height, **dict(scene_options or {})) as sim:
+        state = sim.run_trial(trial, **trial_options)  # type: ignore[attr-defined]
+        images = sim.render_views(noise=noise)
+        caption = {v.name: ("generic" if v.generic else v.ring) + (" [occluded]" if v.name in state.occluded else "")
+                   for v in sim.views}
+        extra = f" ({state.fine_label})" if getattr(state, "fine_label", state.label) != state.label else ""
+        title = (f"{sim.key}, seed {seed}, trial {trial}: {state.label}{extra}"
+                 + (f", {state.side} side" if hasattr(state, "side") else "")
+                 + f" - {len(images)} views at {width}x{height}")
+        img = montage(images, columns=columns, caption=caption, title=title)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
+    if not cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), params):
+        raise ConfigError(str(path), "cannot write the montage", "check the directory exists and is writable")
+    return state
+
+
+def load_truth(path: str | Path) -> dict[str, Any]:
+    """Read a ground-truth file written by :func:`generate`.
+
+    Raises:
+        ConfigError: the file is missing or not a ground-truth mapping.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(str(path), "ground-truth file not found", "pass the <bag>.truth.yaml the generator wrote")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ConfigError(str(path), f"not valid YAML: {str(exc).splitlines()[0]}", "regenerate the bag") from None
+    if not isinstance(data, dict) or not isinstance(data.get("trial_states"), list):
+        raise ConfigError(str(path), "not a ground-truth file (no 'trial_states' list)",
+                          "pass the <bag>.truth.yaml the generator wrote")
+    return data
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m viewsel_ros.sim.generate --scene insertion --trials 40 --out BAG [--seed S]``."""
+    p = argparse.ArgumentParser(prog="python -m viewsel_ros.sim.generate", description=__doc__.splitlines()[0])
+    p.add_argument("--scene", default="insertion", help=f"one of {list(SCENE_NAMES)} (default insertion)")
+    p.add_argument("--trials", type=int, default=40)
+    p.add_argument("--out", required=True, metavar="BAG")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--width", type=int, default=320)
+    p.add_argument("--height", type=int, default=240)
+    p.add_argument("--format", default="jpeg", choices=IMAGE_FORMATS)
+    p.add_argument("--jpeg-quality", type=int, default=75)
+    p.add_argument("--fine-classes", action="store_true", help="insertion: label rim/tilted/failure separately")
+    args = p.parse_args(argv)
+    options = {"fine_classes": True} if args.fine_classes else {}
+    from ..cli import ProgressBar
+
+    bar = ProgressBar("simulate")
+    try:
+        result = generate(args.scene, args.trials, args.out, seed=args.seed, width=args.width, height=args.height,
+                          image_format=args.format, progress=bar, jpeg_quality=args.jpeg_quality,
+                          scene_options=options)
+    except ViewselError as exc:
+        bar.close()
+        print(f"error: {exc.one_line()}", file=sys.stderr)
+        return 2
+    bar.close()
+    print(result.summary())
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
