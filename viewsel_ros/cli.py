@@ -1,6 +1,6 @@
 """The ``viewsel`` command: argument parsing and progress display only; every verb calls the core.
 
-Verbs: ``inspect``, ``train``, ``evaluate``, ``demo``. Exit status 0 on success, 2 with a
+Verbs: ``inspect``, ``train``, ``evaluate``, ``simulate``, ``node``, ``demo``. Exit status 0 on success, 2 with a
 one-line error (where, problem, fix) on bad input, 130 on Ctrl-C.
 """
 
@@ -100,6 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
     p.add_argument("--detector", default="svm", help="per-view detector(s), comma list (default svm)")
     p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
+
+    p = sub.add_parser("simulate", help="generate a training bag from the MuJoCo simulated rig")
+    from .sim.generate import add_arguments
+
+    add_arguments(p)
 
     p = sub.add_parser("node", help="run a ROS node (same main() as `ros2 run viewsel_ros NAME`)",
                        description="Run a node in this environment, e.g. "
@@ -236,6 +241,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(Path(args.out), trials=args.trials, seed=args.seed)
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .sim.generate import run_from_args
+
+    print(run_from_args(args).summary())
+    return 0
+
+
 NODES = {"verifier": "viewsel_ros.nodes.verifier", "collector": "viewsel_ros.nodes.collector",
          "replay_rig": "viewsel_ros.nodes.replay_rig"}
 
@@ -247,7 +259,7 @@ def cmd_node(args: argparse.Namespace) -> int:
     return int(module.main([f"viewsel_{args.name}", *args.ros_args]) or 0)
 
 
-COMMANDS = {"node": cmd_node, "inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
+COMMANDS = {"simulate": cmd_simulate, "node": cmd_node, "inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

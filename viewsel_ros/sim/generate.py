@@ -325,32 +325,47 @@ def load_truth(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m viewsel_ros.sim.generate --scene insertion --trials 40 --out BAG [--seed S]``."""
-    p = argparse.ArgumentParser(prog="python -m viewsel_ros.sim.generate", description=__doc__.splitlines()[0])
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The generator's command-line arguments (shared by ``viewsel simulate`` and ``python -m``)."""
     p.add_argument("--scene", default="insertion", help=f"one of {list(SCENE_NAMES)} (default insertion)")
     p.add_argument("--trials", type=int, default=40)
-    p.add_argument("--out", required=True, metavar="BAG")
+    p.add_argument("--out", required=True, metavar="BAG", help="bag directory to write (views and truth files "
+                   "are written beside it as BAG.views.yaml and BAG.truth.yaml)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
     p.add_argument("--format", default="jpeg", choices=IMAGE_FORMATS)
     p.add_argument("--jpeg-quality", type=int, default=75)
     p.add_argument("--fine-classes", action="store_true", help="insertion: label rim/tilted/failure separately")
-    args = p.parse_args(argv)
-    options = {"fine_classes": True} if args.fine_classes else {}
+
+
+def run_from_args(args: argparse.Namespace) -> GeneratedBag:
+    """Generate what parsed :func:`add_arguments` arguments ask for, with a progress bar.
+
+    Raises:
+        ViewselError: bad arguments, an existing output, MuJoCo missing.
+    """
     from ..cli import ProgressBar
 
+    options = {"fine_classes": True} if args.fine_classes else {}
     bar = ProgressBar("simulate")
     try:
-        result = generate(args.scene, args.trials, args.out, seed=args.seed, width=args.width, height=args.height,
-                          image_format=args.format, progress=bar, jpeg_quality=args.jpeg_quality,
-                          scene_options=options)
-    except ViewselError as exc:
+        return generate(args.scene, args.trials, args.out, seed=args.seed, width=args.width, height=args.height,
+                        image_format=args.format, progress=bar, jpeg_quality=args.jpeg_quality,
+                        scene_options=options)
+    finally:
         bar.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m viewsel_ros.sim.generate --scene insertion --trials 40 --out BAG [--seed S]``."""
+    p = argparse.ArgumentParser(prog="python -m viewsel_ros.sim.generate", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    try:
+        result = run_from_args(p.parse_args(argv))
+    except ViewselError as exc:
         print(f"error: {exc.one_line()}", file=sys.stderr)
         return 2
-    bar.close()
     print(result.summary())
     return 0
 
