@@ -232,3 +232,39 @@ def test_evaluate_writes_html_page(rig, tmp_path):
     assert "<svg" in text and "data:image/png;base64," in text
     for view in rig["config"].names:
         assert view in text
+
+
+def test_report_has_active_selection_and_mode(report, rig):
+    act = report["active"]["svm"]
+    for key in ("accuracy", "iov", "iov_chosen", "ocv_counts", "oracle_accuracy", "fallback"):
+        assert key in act, key
+    assert act["iov"] in rig["config"].names
+    assert sum(act["iov_chosen"].values()) == 5 * 3
+    assert sum(act["ocv_counts"].values()) == TRIALS * 3  # every test trial once per repeat
+    assert act["oracle_accuracy"] >= max(v["accuracy"] for v in report["detectors"]["svm"]["per_view"].values())
+    assert list(act["fallback"]) == [str(b) for b in range(1, len(rig["config"].names) + 1)]
+    assert act["fallback"]["1"] == pytest.approx(act["accuracy"])
+    assert report["mode"]["chosen"] in ("static", "active", "active+fallback")
+    assert 1 <= report["mode"]["budget"] <= 3  # --max-views default
+
+
+def test_bundle_stores_the_mode_and_the_active_selector(bundle_dir, rig):
+    bundle = Bundle.load(bundle_dir)
+    sel = bundle.selection
+    assert sel["iov"] in rig["config"].names and bundle.active
+    assert sel["mode"] in ("static", "active", "active+fallback")
+    model = VerifierModel(bundle)
+    assert model.default_mode == ("static" if sel["mode"] == "static" else "active")
+    _, images = DrawnRig(default_views(n_rings=1, per_ring=5, generic=True), seed=5).trial("failure")
+    ranked = model.rank_views(images[model.iov])
+    assert sorted(r.view for r in ranked) == sorted(rig["config"].names)
+    static_scores = {r.view: r.score for r in model.rank_views()}
+    assert {r.view: r.score for r in ranked} != static_scores  # Algorithm 2's margins, not CV accuracies
+
+
+def test_max_views_one_never_chooses_fallback(rig, tmp_path):
+    out = tmp_path / "r.json"
+    assert main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--report", str(out), "--folds", "5",
+                 "--repeats", "2", "--cache", str(rig["cache"]), "--max-views", "1"]) == 0
+    mode = json.loads(out.read_text())["mode"]
+    assert mode["chosen"] in ("static", "active") and mode["budget"] == 1

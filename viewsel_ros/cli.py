@@ -71,6 +71,10 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=10, help="repeats of k-fold CV (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the CV splits and detectors (default 0)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    p.add_argument("--static-only", action="store_true", help="skip the two-stage active selection")
+    p.add_argument("--max-views", type=int, default=3,
+                   help="largest fallback budget (images classified per verification) the mode choice may pick "
+                        "(default 3; every budget is still evaluated and reported)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -173,6 +177,16 @@ def summarize_report(report: dict) -> str:
         lines.append(f"  best view {r['best_view']}: {100 * r['best_view_accuracy']:.1f} %   "
                      f"mean over views (random view): {100 * r['mean_view_accuracy']:.1f} %")
         lines.append(f"  static selection, nested CV: {100 * r['static']['accuracy']:.1f} %   chosen {r['static']['chosen']}")
+        a = report.get("active", {}).get(det)
+        if a:
+            lines.append(f"  active selection (IOV {a['iov']} on all data), nested CV: {100 * a['accuracy']:.1f} %   "
+                         f"oracle (any view right): {100 * a['oracle_accuracy']:.1f} %")
+            fb = ", ".join(f"{b}: {100 * v:.1f} % ({a['mean_views_used'][b]:.1f} views)"
+                           for b, v in list(a["fallback"].items())[:5])
+            lines.append(f"  active+fallback by budget: {fb}")
+    mode = report.get("mode")
+    if mode:
+        lines.append(f"mode chosen: {mode['chosen']} (budget {mode['budget']}): {mode['reason']}")
     for kind, per_det in report.get("features_compared", {}).items():
         for det, f in per_det.items():
             lines.append(f"  features {kind:<8} {det}: best view {f['best_view']} {100 * f['best_view_accuracy']:.1f} %, "
@@ -202,7 +216,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     bar = ProgressBar("cross-validation")
     try:
         report = evaluate(loaded, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
-                          kinds=kinds, progress=bar)
+                          kinds=kinds, active=not args.static_only, max_views=args.max_views, progress=bar)
     finally:
         bar.close()
     _write_json(args.report, report)
@@ -225,7 +239,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     bar = ProgressBar("cross-validation")
     try:
         path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
-                             detector=args.detector, force=args.force, progress=bar)
+                             detector=args.detector, force=args.force, active=not args.static_only,
+                             max_views=args.max_views, progress=bar)
     finally:
         bar.close()
     if args.report:

@@ -749,7 +749,8 @@ def _check_budgets(budgets: Sequence[int] | None, n: int) -> list[int]:
 def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Splits | None = None, *,
                     X_iov: np.ndarray | None = None, detector: str = "svm", params: Mapping[str, Any] | None = None,
                     static_result: Mapping[str, Any] | None = None, generic_views: Sequence[str] = (),
-                    budgets: Sequence[int] | None = None, folds: int = 10, repeats: int = 10,
+                    budgets: Sequence[int] | None = None, mode_max_budget: int | None = None,
+                    folds: int = 10, repeats: int = 10,
                     seed: int | None = None, inner_repeats: int = 1,
                     selector_params: Mapping[str, Any] | None = None, mode_margin: float = 0.01,
                     mode_z: float = 2.0, progress: Progress | None = None, n_jobs: int | None = None,
@@ -773,6 +774,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
             accuracies are then the static side of the mode choice.
         generic_views: names of the views marked generic (their accuracy is reported as a baseline).
         budgets: fallback budgets to evaluate (default 1..n; 1 is always included: plain active).
+        mode_max_budget: the largest fallback budget the mode choice may pick (default n): every
+            budget is still evaluated and reported, but a robot that may take at most this many
+            images per verification is only offered modes within it.
         folds, repeats: protocol when ``splits`` is None.
         seed: seed of the default splits, the inner splits (as :func:`evaluate_static`) and of
             :func:`fit_active` on all data; ``None`` derives inner seeds from the outer splits.
@@ -932,7 +936,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
             raise DataError("static_result", f"has {len(sr)} static repeat accuracies, the splits have {R} repeats",
                             "pass an evaluate_static result on the same splits")
         static_side = [float(v) for v in sr]
-    mode = select_mode(static_side, a_rep, {b: fb[b][2] for b in blist if b >= 2}, margin=mode_margin, z=mode_z)
+    cap = n if mode_max_budget is None else int(mode_max_budget)
+    mode = select_mode(static_side, a_rep, {b: fb[b][2] for b in blist if 2 <= b <= cap}, margin=mode_margin,
+                       z=mode_z)
 
     thr_chosen = {}
     for i, b in enumerate(blist):

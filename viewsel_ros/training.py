@@ -25,6 +25,8 @@ Progress = Callable[[int, int, str], None]
 
 DEFAULT_FEATURES = "pooled"
 DETECTORS = ("svm",)
+#: the largest fallback budget `train` may choose by default (images classified per verification)
+DEFAULT_MAX_VIEWS = 3
 
 
 def default_cache_dir() -> Path:
@@ -85,12 +87,13 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
 
 def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
              detectors: Sequence[str] = DETECTORS, kinds: Sequence[str] | None = None, active: bool = True,
-             progress: Progress | None = None) -> dict[str, Any]:
+             max_views: int = DEFAULT_MAX_VIEWS, progress: Progress | None = None) -> dict[str, Any]:
     """The cross-validation report (schema ``viewsel.report/1``) of a loaded data set.
 
     The first feature kind fills ``detectors`` (static selection) and ``active`` (two-stage
     IOV → OCV selection with fallback, nested, on the same splits) and ``mode`` (which of
-    static / active / active+fallback the figures support); when several kinds were loaded,
+    static / active / active+fallback the figures support, with at most ``max_views`` images
+    classified per verification); when several kinds were loaded,
     every kind's static figures are also given under ``features_compared`` (same paired splits).
     """
     from .evaluation import build_report, evaluate_active, evaluate_static, make_splits
@@ -116,7 +119,7 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
             active_results[d] = evaluate_active(X, ds.labels, list(ds.views), splits, detector=d,
                                                 static_result=per_kind[kinds[0]][d],
                                                 generic_views=loaded.config.generic_views, seed=seed,
-                                                progress=progress)
+                                                mode_max_budget=max_views, progress=progress)
     report = build_report(per_kind[kinds[0]], trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
                           protocol={"folds": folds, "repeats": repeats, "seed": seed},
                           active=active_results or None)
@@ -146,7 +149,8 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
 
 
 def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10, seed: int = 0,
-          detector: str = "svm", force: bool = False, progress: Progress | None = None) -> tuple[Path, dict]:
+          detector: str = "svm", force: bool = False, active: bool = True, max_views: int = DEFAULT_MAX_VIEWS,
+          progress: Progress | None = None) -> tuple[Path, dict]:
     """Evaluate (for the CV figures and the static ranking), fit every view's detector on all
     trials, and write the bundle. Returns the bundle path and the report."""
     from .bundle import Bundle
@@ -154,7 +158,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
 
     kind = next(iter(loaded.dataset.features))
     report = evaluate(loaded, folds=folds, repeats=repeats, seed=seed, detectors=[detector], kinds=[kind],
-                      progress=progress)
+                      active=active, max_views=max_views, progress=progress)
     ds = loaded.dataset
     X = ds.X(kind)
     det_report = report["detectors"][detector]

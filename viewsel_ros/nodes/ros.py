@@ -188,6 +188,10 @@ def a_string(v: Any) -> str:
     return "" if isinstance(v, str) else "must be a string"
 
 
+def boolean(v: Any) -> str:
+    return "" if isinstance(v, bool) else "must be true or false"
+
+
 # ----------------------------------------------------------------------------- waiting (async)
 _steady_clock: Any = None
 

@@ -67,8 +67,8 @@ rest bounds the backlog.
 
 Parameters (validated at start and on every runtime change; a bad value is refused with the
 reason; ``read_only`` ones need a restart): ``model_dir`` (required, read only), ``mode``
-(``active``|``static``; default active when the bundle has an IOV, else static; ``active`` is
-refused for a bundle without an IOV), ``camera_topic`` (read only; empty = fixed rig),
+(``active``|``static``; default: the bundle's choice — active when ``train`` chose active or
+active+fallback, else static; ``active`` is refused for a bundle without an IOV), ``camera_topic`` (read only; empty = fixed rig),
 ``image_type`` (``raw``|``compressed``, read only), ``pose_service`` (``request_pose``, read
 only), ``pose_timeout_s`` (10), ``image_timeout_s`` (2), ``settle_s`` (0), ``min_confidence``
 (0, in [0, 1]), ``max_views`` (fallback budget: views classified per verification; 0 = the
