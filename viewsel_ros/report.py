@@ -403,8 +403,12 @@ def _fallback_chart(det: _Det, label: str) -> str:
                    f'<text class="tick" x="{_f(left - 6)}" y="{_f(Y(t) + 4)}" text-anchor="end">'
                    f'{100 * t:.0f} %</text>')
         t += step
+    # with many budgets, value and "used" labels only on a few of them (every point keeps its tooltip)
+    stride = max(1, -(-len(fb) // 7))
+    last = len(fb) - 1
+    labelled = {b for i, (b, _) in enumerate(fb) if (i % stride == 0 and last - i >= max(1, stride // 2)) or i == last}
     for b, _ in fb:
-        sub = f"~{used[b]:.1f} used" if b in used else ""
+        sub = f"~{used[b]:.1f} used" if b in used and b in labelled else ""
         out.append(f'<text class="tick" x="{_f(X(b))}" y="{_f(top + ph + 16)}" text-anchor="middle">{b}</text>')
         if sub:
             out.append(f'<text class="tick s" x="{_f(X(b))}" y="{_f(top + ph + 29)}" text-anchor="middle">'
@@ -428,9 +432,10 @@ def _fallback_chart(det: _Det, label: str) -> str:
     for i, (b, a) in enumerate(fb):
         anchor = "end" if i == len(fb) - 1 and len(fb) > 1 else ("start" if i == 0 else "middle")
         out.append(f'<circle class="fb-pt" cx="{_f(X(b))}" cy="{_f(Y(a))}" r="4">'
-                   f'<title>budget {b}: {_e(_pct(a))}</title></circle>'
-                   f'<text class="val s" x="{_f(X(b))}" y="{_f(Y(a) - 8)}" text-anchor="{anchor}">'
-                   f'{_e(_pct(a))}</text>')
+                   f'<title>budget {b}: {_e(_pct(a))}</title></circle>')
+        if b in labelled:
+            out.append(f'<text class="val s" x="{_f(X(b))}" y="{_f(Y(a) - 8)}" text-anchor="{anchor}">'
+                       f'{_e(_pct(a))}</text>')
     out.append("</svg>")
     return "".join(out)
 
