@@ -1,6 +1,8 @@
 """Wall time of `viewsel evaluate` on 20 views × 40 trials of 640×480 images (10×10 CV).
 
-Goal (issue 2): < 60 s with a cold feature cache, < 5 s for the second run (warm cache).
+Goal (issue 2, static selection: per-view CV + nested static estimate, `--static-only`): < 60 s with
+a cold feature cache, < 5 s for the second run (warm cache). Goal (issue 3): the nested active
+evaluation on the same data < 60 s with a warm cache (the default `evaluate`, static + active).
 Also compares pooled and pyramid features on the same paired splits.
 
     .venv/bin/python bench/bench_evaluate.py [--trials 40] [--keep DIR]
@@ -60,11 +62,16 @@ def main() -> None:
     exe = str(Path(sys.executable).with_name("viewsel"))
     env = dict(os.environ)
     common = [str(base / "bag"), "--views", str(base / "views.yaml"), "--cache", str(base / "cache")]
-    cold = run([exe, "evaluate", *common, "--report", str(base / "r1.json")], env)
-    warm = run([exe, "evaluate", *common, "--report", str(base / "r2.json")], env)
-    print(f"evaluate (pooled, 10×10 CV + nested static), cold cache: {cold:.1f} s  (goal < 60 s)")
-    print(f"evaluate, second run with warm cache:                 {warm:.1f} s  (goal < 5 s)")
-    both = run([exe, "evaluate", *common, "--features", "pooled,pyramid", "--report", str(base / "r3.json")], env)
+    cold = run([exe, "evaluate", *common, "--static-only", "--report", str(base / "r1.json")], env)
+    warm = run([exe, "evaluate", *common, "--static-only", "--report", str(base / "r2.json")], env)
+    full = run([exe, "evaluate", *common, "--report", str(base / "r4.json")], env)
+    timing = json.loads((base / "r4.json").read_text())["timing"]
+    print(f"evaluate --static-only (pooled, 10×10 CV + nested static), cold cache: {cold:.1f} s  (goal < 60 s)")
+    print(f"evaluate --static-only, second run with warm cache:                 {warm:.1f} s  (goal < 5 s)")
+    print(f"evaluate (static + nested active + fallback), warm cache:           {full:.1f} s  "
+          f"(active part {timing['cv_s'] - timing['static_cv_s']:.1f} s; goal < 60 s)")
+    both = run([exe, "evaluate", *common, "--static-only", "--features", "pooled,pyramid",
+                "--report", str(base / "r3.json")], env)
     rep = json.loads((base / "r3.json").read_text())
     print(f"evaluate --features pooled,pyramid (warm cache): {both:.1f} s")
     print("feature comparison, 10 repeats × 10-fold CV on the same (paired) splits:")
