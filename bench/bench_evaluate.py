@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import cv2
-import numpy as np
 
 from viewsel_ros.bags import ContractWriter
 from viewsel_ros.sim.drawn import DrawnRig, default_views, views_config

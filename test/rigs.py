@@ -24,19 +24,16 @@ import array
 import math
 import threading
 import time
-import traceback
 from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.srv import SetParameters
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.context import Context
-from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CompressedImage, Image
@@ -45,76 +42,12 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from viewsel_ros.contract import ViewsConfig
+from viewsel_ros.nodes.harness import LiveHarness, wait_until  # noqa: F401  (re-exported for the tests)
 from viewsel_ros.nodes.ros import (EVENT_QOS, LATCHED_QOS, camera_qos, now_ns, rgb_to_compressed, rgb_to_image,
                                    sleep, to_stamp)
 
 
-def wait_until(predicate: Callable[[], Any], timeout: float, interval: float = 0.01) -> Any:
-    """Poll ``predicate`` until it is truthy (returned) or ``timeout`` s pass (returns the last value)."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value or time.monotonic() > deadline:
-            return value
-        time.sleep(interval)
-
-
-class RosHarness:
-    """A private rclpy context with executors spinning in threads."""
-
-    def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executors: list[Executor] = []
-        self.threads: list[threading.Thread] = []
-        self.nodes: list[Node] = []
-        self.errors: list[str] = []
-
-    def spin(self, *nodes: Node, threads: int = 1) -> Executor:
-        """Spin ``nodes`` in a new executor (single-threaded, or a pool of ``threads``) in a thread."""
-        ex: Executor = (SingleThreadedExecutor(context=self.context) if threads == 1
-                        else MultiThreadedExecutor(num_threads=threads, context=self.context))
-        for n in nodes:
-            ex.add_node(n)
-            if n not in self.nodes:
-                self.nodes.append(n)
-
-        def run() -> None:
-            try:
-                ex.spin()
-            except Exception:  # a callback raised: the test must see it
-                self.errors.append(traceback.format_exc())
-
-        th = threading.Thread(target=run, name=f"spin-{len(self.threads)}", daemon=True)
-        th.start()
-        self.executors.append(ex)
-        self.threads.append(th)
-        return ex
-
-    def own(self, node: Node) -> Node:
-        """Destroy ``node`` at :meth:`close` (a node not spun by this harness)."""
-        self.nodes.append(node)
-        return node
-
-    def close(self) -> None:
-        for ex in self.executors:
-            ex.shutdown(timeout_sec=5.0)
-        for th in self.threads:
-            th.join(timeout=10.0)
-        for n in self.nodes:
-            try:
-                n.destroy_node()
-            except Exception:
-                pass
-        rclpy.try_shutdown(context=self.context)
-        alive = [th.name for th in self.threads if th.is_alive()]
-        assert not alive, f"spin threads still running: {alive}"
-
-    def __enter__(self) -> RosHarness:
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+RosHarness = LiveHarness  # the package's in-process runner (viewsel_ros.nodes.harness)
 
 
 class Scene:

@@ -21,9 +21,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -33,6 +30,7 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
+from viewsel_ros.nodes.harness import LiveHarness
 from viewsel_ros.bags import ContractWriter
 from viewsel_ros.contract import Pose, ViewsConfig
 from viewsel_ros.errors import BagError
@@ -67,46 +65,16 @@ def params(**kw: Any) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in kw.items()]
 
 
-class RosHarness:
-    """A private Context, one SingleThreadedExecutor and spin thread per node; :meth:`close` tears it down."""
+class RosHarness(LiveHarness):
+    """The package's harness with one executor and spin thread per node; :meth:`close` also fails
+    the test if a callback raised."""
 
-    def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.nodes: list[Node] = []
-        self.executors: list[SingleThreadedExecutor] = []
-        self.threads: list[threading.Thread] = []
-        self.errors: list[BaseException] = []
-
-    def spin(self, node: Node) -> Node:
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(node)
-
-        def run() -> None:
-            try:
-                executor.spin()
-            except ExternalShutdownException:
-                pass
-            except BaseException as exc:  # a callback raised: the test fails in close()
-                self.errors.append(exc)
-
-        thread = threading.Thread(target=run, daemon=True, name=f"spin-{node.get_name()}")
-        self.nodes.append(node)
-        self.executors.append(executor)
-        self.threads.append(thread)
-        thread.start()
+    def spin(self, node: Node) -> Node:  # type: ignore[override]
+        super().spin(node)
         return node
 
     def close(self) -> None:
-        for ex in self.executors:
-            ex.shutdown(timeout_sec=5)
-        for th in self.threads:
-            th.join(timeout=10)
-        alive = [th.name for th in self.threads if th.is_alive()]
-        for node in self.nodes:
-            node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        assert not alive, f"spin threads still running: {alive}"
+        super().close()
         assert not self.errors, f"a callback raised: {self.errors!r}"
 
 

@@ -26,7 +26,7 @@ from typing import Any, Generic, TypeVar
 
 import yaml
 
-from .errors import ConfigError, ContractError
+from .errors import ConfigError
 
 DEFAULT_TRIGGER_TOPIC = "/viewsel/task_done"
 DEFAULT_OUTCOME_TOPIC = "/viewsel/outcome"

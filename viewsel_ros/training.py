@@ -97,7 +97,6 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     every kind's static figures are also given under ``features_compared`` (same paired splits).
     """
     from .evaluation import build_report, evaluate_active, evaluate_static, make_splits
-    from .selection import select_mode
 
     ds = loaded.dataset
     kinds = list(kinds or ds.features)

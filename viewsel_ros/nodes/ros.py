@@ -252,37 +252,50 @@ async def sleep(node: Node, seconds: float, callback_group: Any = None) -> None:
     await wait_for(node, Future(), seconds, callback_group)
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The small ``main()`` every node uses: init, build, spin; exit 0 on Ctrl-C / shutdown,
-    1 with one clear line when the node cannot start (bad model, bad parameter)."""
+def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int:
+    """The small ``main()`` every node uses: init, build, spin; exit 0 on Ctrl-C (SIGINT), SIGTERM
+    or shutdown, 1 with one clear line when the node cannot start (bad model, bad parameter).
+
+    Signals are Python's, not rclpy's (``SignalHandlerOptions.NO``): SIGINT and SIGTERM raise
+    ``KeyboardInterrupt`` in the main thread, which spins in short slices so it sees the signal
+    within 0.1 s wherever it arrives (while the model loads, before or during spinning). rclpy's
+    own handler raced with start-up: a SIGINT between node construction and the first spin
+    could end the process by the signal instead of with status 0.
+    """
+    import signal
     import sys
 
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from ..errors import ViewselError
 
-    rclpy.init(args=args)
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+    context = rclpy.Context()
     node = None
+    executor = None
     try:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
         try:
-            node = factory()
+            node = factory(context=context)
         except (ViewselError, ValueError) as exc:
             print(f"viewsel_ros: cannot start: {exc}", file=sys.stderr, flush=True)
             return 1
-        except KeyboardInterrupt:  # Ctrl-C while the node was still starting (model loading)
-            return 0
-        executor = SingleThreadedExecutor()
+        executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            executor.shutdown()
+        while context.ok():
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     finally:
+        if executor is not None:
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+        rclpy.try_shutdown(context=context)
