@@ -30,6 +30,7 @@ setup(
             "verifier = viewsel_ros.nodes.verifier:main",
             "collector = viewsel_ros.nodes.collector:main",
             "replay_rig = viewsel_ros.nodes.replay_rig:main",
+            "sim_rig = viewsel_ros.nodes.sim_rig:main",
         ],
     },
 )

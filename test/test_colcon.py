@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-EXECUTABLES = ["viewsel", "verifier", "collector", "replay_rig"]
+EXECUTABLES = ["viewsel", "verifier", "collector", "replay_rig", "sim_rig"]
 
 
 @pytest.fixture(scope="module")

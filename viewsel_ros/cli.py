@@ -118,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="the end-to-end demo on the embedded default data")
     p.add_argument("--out", default="demo_out", metavar="DIR", help="working directory (default ./demo_out)")
-    p.add_argument("--trials", type=int, default=40)
+    p.add_argument("--trials", type=int, default=40, help="training trials to simulate (default 40)")
+    p.add_argument("--live", type=int, default=10, help="live trials through the verifier (default 10)")
     p.add_argument("--seed", type=int, default=0)
     return parser
 
@@ -253,7 +254,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    return run_demo(Path(args.out), trials=args.trials, seed=args.seed)
+    return run_demo(Path(args.out), trials=args.trials, seed=args.seed, live_trials=args.live)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -264,7 +265,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 NODES = {"verifier": "viewsel_ros.nodes.verifier", "collector": "viewsel_ros.nodes.collector",
-         "replay_rig": "viewsel_ros.nodes.replay_rig"}
+         "replay_rig": "viewsel_ros.nodes.replay_rig", "sim_rig": "viewsel_ros.nodes.sim_rig"}
 
 
 def cmd_node(args: argparse.Namespace) -> int:

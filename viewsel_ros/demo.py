@@ -1,45 +1,173 @@
-"""`viewsel demo`: the end-to-end job on the embedded default data.
+"""`viewsel demo`: the main job, end to end, on the embedded default (the simulated MuJoCo rig).
 
-Today: simulate a training bag with the drawn rig, evaluate every view (10×10 CV), train a
-bundle and print what was learned. The live part (simulated rig + verifier node) arrives with
-the MuJoCo rig; until then the demo says so.
+1. simulate a training bag (insertion scene, physics-derived labels) — ``viewsel simulate``;
+2. evaluate every view and the selection procedures (10 × 10 CV, nested) and train a bundle —
+   ``viewsel train``, with the JSON and HTML report;
+3. start the ``sim_rig`` node (fresh physics trials, a camera that goes to any pose) and the
+   ``verifier`` node in this process (a private ROS context, real DDS on localhost), run N live
+   trials through the rig's ``run_trial`` service and score each verdict against the true outcome;
+4. print a table (trial, truth, verdict, IOV, OCV, views, latency) and the live accuracy.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
+import threading
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import ViewselError
 
-def run_demo(out: Path, trials: int = 40, seed: int = 0) -> int:
+
+@dataclass
+class LiveRow:
+    trial: str
+    truth: str
+    verdict: str
+    level: str
+    iov: str
+    ocv: str
+    views: str
+    confidence: float
+    latency_ms: float
+
+    @property
+    def correct(self) -> bool:
+        return self.verdict == self.truth
+
+
+def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10) -> int:
     from .cli import ProgressBar, _write_json, summarize_report
-    from .sim.drawn import write_drawn_bag
+    from .report import write_html
+    from .sim.generate import generate, sidecar_paths
     from .training import LoadOptions, default_cache_dir, load_dataset, train
 
-    print(f"viewsel demo: drawn insertion rig, {trials} trials × 11 views → train → evaluate "
-          f"(about a minute on 2 cores); output in {out}/", flush=True)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    print(f"viewsel demo: MuJoCo insertion rig, {trials} training trials × 21 views → train → "
+          f"{live_trials} live trials through the sim_rig and verifier nodes.\n"
+          f"It takes about 2-4 minutes on 2 cores; everything is written to {out}/", flush=True)
+    t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "train_bag"
-    if bag.exists():
-        shutil.rmtree(bag)
+    for p in (bag, *sidecar_paths(bag)):
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+    print("\n[1/4] simulating the training bag", flush=True)
     bar = ProgressBar("simulate")
-    config, _ = write_drawn_bag(bag, trials=trials, seed=seed, progress=bar)
-    bar.close()
-    views = out / "views.yaml"
-    config.save(views)
-    bar = ProgressBar("features")
-    loaded = load_dataset(LoadOptions(bags=[bag], views=views, cache_dir=default_cache_dir()), progress=bar)
-    bar.close()
-    bar = ProgressBar("cross-validation")
-    path, report = train(loaded, out / "model", seed=seed, force=True, progress=bar)
-    bar.close()
-    _write_json(out / "report.json", report)
-    from .report import write_html
+    try:
+        gen = generate("insertion", trials, bag, seed=seed, progress=bar)
+    finally:
+        bar.close()
+    print(gen.summary(), flush=True)
 
+    print("\n[2/4] features, cross-validation (static, active, fallback) and training", flush=True)
+    bar = ProgressBar("features")
+    try:
+        loaded = load_dataset(LoadOptions(bags=[bag], views=gen.views_file, cache_dir=default_cache_dir()),
+                              progress=bar)
+    finally:
+        bar.close()
+    bar = ProgressBar("cross-validation")
+    try:
+        model_dir, report = train(loaded, out / "model", seed=seed, force=True, progress=bar)
+    finally:
+        bar.close()
+    _write_json(out / "report.json", report)
     write_html(out / "report.html", report, loaded.config, loaded.dataset.examples,
-               title="viewsel report — drawn insertion rig (demo)")
-    print(summarize_report(report))
-    print(f"bundle: {path}\nreport: {out / 'report.json'} and {out / 'report.html'}")
-    print("live demo (simulated rig + verifier node): not yet — arrives with the MuJoCo rig", file=sys.stderr)
+               title="viewsel report — simulated insertion rig (demo)")
+    print(summarize_report(report), flush=True)
+    print(f"bundle: {model_dir}\nreport: {out / 'report.json'}, {out / 'report.html'}", flush=True)
+
+    print(f"\n[3/4] live: sim_rig + verifier, {live_trials} fresh trials (seed {seed + 1})", flush=True)
+    rows = run_live(model_dir, live_trials=live_trials, seed=seed + 1)
+
+    print("\n[4/4] results", flush=True)
+    print(format_table(rows))
+    n_ok = sum(r.correct for r in rows)
+    print(f"\nlive accuracy: {n_ok}/{len(rows)} = {100 * n_ok / max(1, len(rows)):.0f} % "
+          f"(fresh trials, a single run: with {len(rows)} trials one mistake is {100 / max(1, len(rows)):.0f} points)")
+    print(f"demo finished in {time.perf_counter() - t_start:.0f} s", flush=True)
     return 0
+
+
+def format_table(rows: list[LiveRow]) -> str:
+    head = f"{'trial':<10} {'truth':<8} {'verdict':<8} {'ok':<3} {'IOV':<8} {'OCV':<8} {'views':<24} {'conf':>5} {'latency':>9}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(f"{r.trial:<10} {r.truth:<8} {r.verdict or r.level:<8} {'✓' if r.correct else '✗':<3} "
+                     f"{r.iov or '-':<8} {r.ocv or '-':<8} {r.views:<24} {r.confidence:5.2f} {r.latency_ms:7.0f} ms")
+    return "\n".join(lines)
+
+
+def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "insertion",
+             timeout_s: float = 60.0) -> list[LiveRow]:
+    """Run ``live_trials`` simulated trials through the verifier; returns one row per trial.
+
+    Raises:
+        ViewselError: a node cannot start, or a trial gets no verdict in ``timeout_s``.
+    """
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    from .nodes.harness import LiveHarness
+    from .nodes.ros import EVENT_QOS
+    from .nodes.sim_rig import SimRigNode
+    from .nodes.verifier import VerifierNode
+
+    rows: list[LiveRow] = []
+    with LiveHarness() as h:
+        rig = SimRigNode(context=h.context, parameter_overrides=[
+            Parameter("scene", value=scene), Parameter("seed", value=int(seed))])
+        verifier = VerifierNode(context=h.context, parameter_overrides=[
+            Parameter("model_dir", value=str(model_dir)), Parameter("camera_topic", value="camera/image")])
+        client = Node("viewsel_demo", context=h.context)
+        h.spin(rig)
+        h.spin(verifier)
+        h.spin(client)
+        verdicts: dict[str, DiagnosticStatus] = {}
+        arrived = threading.Condition()
+
+        def on_verdict(msg: DiagnosticStatus) -> None:
+            with arrived:
+                verdicts[msg.name] = msg
+                arrived.notify_all()
+
+        client.create_subscription(DiagnosticStatus, "verdict", on_verdict, EVENT_QOS)
+        run_trial = client.create_client(Trigger, "run_trial")
+        if not run_trial.wait_for_service(timeout_sec=20.0):
+            raise ViewselError("sim_rig", "the run_trial service did not appear", "check the sim_rig log above")
+        for i in range(live_trials):
+            future = run_trial.call_async(Trigger.Request())
+            deadline = time.monotonic() + timeout_s
+            while not future.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            reply = future.result() if future.done() else None
+            if reply is None or not reply.success:
+                raise ViewselError("sim_rig", f"run_trial failed: {reply.message if reply else 'no answer'}", "")
+            fields = dict(kv.split("=", 1) for kv in reply.message.split() if "=" in kv)
+            trial, truth = fields["trial"], fields["truth"]
+            with arrived:
+                arrived.wait_for(lambda: f"viewsel/{trial}" in verdicts, timeout=timeout_s)
+                status = verdicts.get(f"viewsel/{trial}")
+            if status is None:
+                raise ViewselError("verifier", f"no verdict for {trial} within {timeout_s:.0f} s", "")
+            v = {kv.key: kv.value for kv in status.values}
+            level = {DiagnosticStatus.OK: "OK", DiagnosticStatus.ERROR: "ERROR", DiagnosticStatus.WARN: "WARN",
+                     DiagnosticStatus.STALE: "STALE"}[status.level]
+            row = LiveRow(trial=trial, truth=truth, verdict=v.get("outcome", ""), level=level, iov=v.get("iov", ""),
+                          ocv=v.get("ocv", ""), views=v.get("views_used", ""),
+                          confidence=float(v.get("confidence", 0.0) or 0.0),
+                          latency_ms=float(v.get("latency_ms", 0.0) or 0.0))
+            rows.append(row)
+            print(f"  {trial}: truth {truth:<8} verdict {row.verdict or level:<8} "
+                  f"({'right' if row.correct else 'wrong'}; {row.latency_ms:.0f} ms)", flush=True)
+        if h.errors:
+            print("\n".join(h.errors), file=sys.stderr)
+    return rows
