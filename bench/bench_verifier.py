@@ -68,18 +68,13 @@ def make_bundles(base: Path, model: Path | None) -> tuple[Path, Path, bool]:
                          "--folds", "3", "--repeats", "1", "--no-cache"])
         if code != 0:
             raise SystemExit("training the benchmark bundle failed")
-    b = Bundle.load(model)
-    if b.selection.get("iov"):
-        static = base / "static"
-        shutil.copytree(model, static)
-        _edit(static, lambda s: {k: v for k, v in s.items() if k not in ("iov",)} | {"mode": "static"})
-        return static, model, False
-    active = base / "active"
+    # train stores the active selector in every bundle; fix each copy's mode (the verifier's default)
+    static, active = base / "static", base / "active"
+    shutil.copytree(model, static)
+    _edit(static, lambda s: s | {"mode": "static", "fallback_budget": 1})
     shutil.copytree(model, active)
-    ranking = b.selection["ranking"]
-    _edit(active, lambda s: s | {"mode": "active", "iov": ranking[-1], "fallback_budget": 1,
-                                 "fallback_threshold": 0.0})
-    return model, active, True
+    _edit(active, lambda s: s | {"mode": "active", "fallback_budget": 1})
+    return static, active, False
 
 
 def _edit(bundle: Path, fn) -> None:

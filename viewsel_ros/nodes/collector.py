@@ -100,7 +100,6 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -110,7 +109,7 @@ from std_msgs.msg import Header, String
 from ..contract import View, ViewsConfig
 from ..errors import ImageError
 from ..images import check_image_fields, compressed_kind
-from .ros import (EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
+from .ros import (set_up_or_destroy, EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
                   positive, run_node, sleep, stamp_ns, to_stamp, validate_on_set, wait_for)
 
 NODE_NAME = "viewsel_collector"
@@ -175,14 +174,7 @@ class CollectorNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        try:
-            try:
-                self._setup()
-            except NameValidationException as exc:  # a bad topic or service name in a parameter
-                raise ValueError(" ".join(str(exc).split())) from None
-        except BaseException:
-            self.destroy_node()
-            raise
+        set_up_or_destroy(self, self._setup)
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:

@@ -84,9 +84,7 @@ from typing import Any
 import numpy as np
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
@@ -97,7 +95,7 @@ from ..contract import Pose, Trial, View, ViewsConfig, load_labels_csv
 from ..errors import ViewselError
 from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS, encode_compressed, encode_image
 from .collector import as_string_list, string_list
-from .ros import (EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
+from .ros import (TrialTimers, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
                   pose_stamped, positive, run_node, sleep, to_stamp, validate_on_set)
 
 NODE_NAME = "viewsel_replay_rig"
@@ -130,14 +128,7 @@ class ReplayRigNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        try:
-            try:
-                self._setup()
-            except NameValidationException as exc:  # a bad topic or service name in a parameter
-                raise ValueError(" ".join(str(exc).split())) from None
-        except BaseException:
-            self.destroy_node()
-            raise
+        set_up_or_destroy(self, self._setup)
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
@@ -187,7 +178,7 @@ class ReplayRigNode(Node):
                                                 callback_group=self._publish_group)
         self._autoplay_timer = self.create_timer(float(self._param("period_s")), self._on_autoplay,
                                                  autostart=bool(self.get_parameter("autoplay").value))
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._trial_timers = TrialTimers(self, self._publish_timer, self._autoplay_timer)
         rig = (f"moving camera on {self.resolve_topic_name(self._camera_topic)}, pose service "
                f"{self.resolve_service_name(self._pose_service)}" if self.moving
                else f"fixed rig, {len(cfg.views)} view topics")
@@ -235,18 +226,6 @@ class ReplayRigNode(Node):
     def _param(self, name: str) -> Any:
         return self.get_parameter(name).value
 
-    def _on_parameters_set(self, params: list[Parameter]) -> None:
-        names = {p.name for p in params}
-        if "rate_hz" in names:
-            self._publish_timer.timer_period_ns = int(1e9 / float(self._param("rate_hz")))
-            self._publish_timer.reset()
-        if "period_s" in names:
-            self._autoplay_timer.timer_period_ns = int(float(self._param("period_s")) * 1e9)
-        if names & {"period_s", "autoplay"}:
-            if self._param("autoplay"):
-                self._autoplay_timer.reset()
-            else:
-                self._autoplay_timer.cancel()
 
     # ------------------------------------------------------------------ trials
     @property

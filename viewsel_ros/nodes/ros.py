@@ -252,6 +252,44 @@ async def sleep(node: Node, seconds: float, callback_group: Any = None) -> None:
     await wait_for(node, Future(), seconds, callback_group)
 
 
+def set_up_or_destroy(node: Node, setup: Callable[[], None]) -> None:
+    """Run a node's ``setup``; on any error destroy the half-built node and re-raise. A bad topic or
+    service name given in a parameter becomes a one-line ``ValueError`` (``run_node`` prints it)."""
+    from rclpy.exceptions import NameValidationException
+
+    try:
+        try:
+            setup()
+        except NameValidationException as exc:
+            raise ValueError(" ".join(str(exc).split())) from None
+    except BaseException:
+        node.destroy_node()
+        raise
+
+
+class TrialTimers:
+    """A rig's two timers — image publishing at ``rate_hz`` and autoplay every ``period_s`` — kept
+    in step with those parameters (and ``autoplay``) when they change at run time."""
+
+    def __init__(self, node: Node, publish_timer: Any, autoplay_timer: Any) -> None:
+        self.node, self.publish_timer, self.autoplay_timer = node, publish_timer, autoplay_timer
+        node.add_post_set_parameters_callback(self.on_set)
+
+    def on_set(self, params: list[Parameter]) -> None:
+        names = {p.name for p in params}
+        value = lambda name: self.node.get_parameter(name).value  # noqa: E731
+        if "rate_hz" in names:
+            self.publish_timer.timer_period_ns = int(1e9 / float(value("rate_hz")))
+            self.publish_timer.reset()
+        if "period_s" in names:
+            self.autoplay_timer.timer_period_ns = int(float(value("period_s")) * 1e9)
+        if names & {"period_s", "autoplay"}:
+            if value("autoplay"):
+                self.autoplay_timer.reset()
+            else:
+                self.autoplay_timer.cancel()
+
+
 def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int:
     """The small ``main()`` every node uses: init, build, spin; exit 0 on Ctrl-C (SIGINT), SIGTERM
     or shutdown, 1 with one clear line when the node cannot start (bad model, bad parameter).

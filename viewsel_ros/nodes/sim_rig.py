@@ -104,9 +104,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
@@ -116,7 +114,7 @@ from ..contract import Pose
 from ..errors import ViewselError
 from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS
 from .replay_rig import pose_distance
-from .ros import (EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
+from .ros import (TrialTimers, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
                   now_ns, one_of, pose_stamped, pose_to_msg, positive, rgb_to_compressed, rgb_to_image, run_node,
                   sleep, to_stamp, validate_on_set)
 
@@ -229,14 +227,7 @@ class SimRigNode(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.scene: Any = None
-        try:
-            try:
-                self._setup()
-            except NameValidationException as exc:  # a bad topic or service name in a parameter
-                raise ValueError(" ".join(str(exc).split())) from None
-        except BaseException:
-            self.destroy_node()
-            raise
+        set_up_or_destroy(self, self._setup)
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
@@ -302,7 +293,7 @@ class SimRigNode(Node):
         self._autoplay_timer = self.create_timer(float(self._param("period_s")), self._on_autoplay,
                                                  callback_group=self._trial_group,
                                                  autostart=bool(self._param("autoplay")))
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._trial_timers = TrialTimers(self, self._publish_timer, self._autoplay_timer)
         self._pub_views.publish(PoseArray(header=Header(stamp=to_stamp(now_ns(self)), frame_id=FRAME),
                                           poses=[pose_to_msg(v.pose) for v in self.views]))
         log = self.get_logger()
@@ -371,18 +362,6 @@ class SimRigNode(Node):
     def _param(self, name: str) -> Any:
         return self.get_parameter(name).value
 
-    def _on_parameters_set(self, params: list[Parameter]) -> None:
-        names = {p.name for p in params}
-        if "rate_hz" in names:
-            self._publish_timer.timer_period_ns = int(1e9 / float(self._param("rate_hz")))
-            self._publish_timer.reset()
-        if "period_s" in names:
-            self._autoplay_timer.timer_period_ns = int(float(self._param("period_s")) * 1e9)
-        if names & {"period_s", "autoplay"}:
-            if self._param("autoplay"):
-                self._autoplay_timer.reset()
-            else:
-                self._autoplay_timer.cancel()
 
     def _ring_summary(self) -> list[str]:
         rings: dict[str, list[Any]] = {}
