@@ -326,6 +326,7 @@ class VerifierModel:
         self._rois = {v.name: v.roi for v in b.views.views}
         self._names = b.views.names
         self.fusion = self._active.fusion if self._active is not None else "logsum"
+        self._last: tuple[tuple, dict[str, np.ndarray]] | None = None
 
     @property
     def mode(self) -> str:
@@ -371,10 +372,21 @@ class VerifierModel:
         return self.bundle.views.view(view).pose
 
     def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
-        """The (D,) feature vector of ``image`` as seen by ``view`` (its roi applied)."""
+        """The (D,) feature vector of ``image`` as seen by ``view`` (its roi applied).
+
+        The last image's features are kept, so the IOV image that also turns out to be the OCV
+        (or is ranked and then classified) goes through the CNN once."""
         if view not in self._rois:
             raise BundleError("view", f"{view!r} is not a view of this model", f"one of {self.views}")
-        out = self.extractor.extract([image], rois=[self._rois[view]])
+        import zlib
+
+        # same view, same array object, same sampled pixels (an array refilled in place differs)
+        key = (view, id(image), image.shape, zlib.crc32(np.ascontiguousarray(image[::7, ::7]).data))
+        if self._last is not None and self._last[0] == key:
+            out = self._last[1]
+        else:
+            out = self.extractor.extract([image], rois=[self._rois[view]])
+            self._last = (key, out)
         return out[kind or self.bundle.feature_kind][0]
 
     def classify(self, view: str, image: np.ndarray) -> Outcome:

@@ -97,7 +97,7 @@ def build_dataset(trials: Iterable[Trial], config: ViewsConfig, extractor, *, ki
     Args:
         trials: complete, labelled trials with decoded images (e.g. a ``bags.TrialReader``).
         config: the views (their order fixes axis 1; their ``roi`` crops are applied).
-        extractor: a ``features.FeatureExtractor``.
+        extractor: a ``features.FeatureExtractor`` (its content keys feed the fingerprint).
         kinds: feature kinds to keep (default: all the extractor computes).
         total: number of trials expected, for progress only.
         progress: called as ``progress(done, total, text)`` after each trial.
@@ -105,6 +105,16 @@ def build_dataset(trials: Iterable[Trial], config: ViewsConfig, extractor, *, ki
     Raises:
         DataError: no trial at all.
     """
+    previous = extractor.record_keys
+    extractor.record_keys = True  # the fingerprint reuses the content keys the extractor computes
+    try:
+        return _build(trials, config, extractor, kinds, total, progress)
+    finally:
+        extractor.record_keys = previous
+
+
+def _build(trials: Iterable[Trial], config: ViewsConfig, extractor, kinds: Sequence[str] | None,
+           total: int | None, progress: Progress | None) -> Dataset:
     names = config.names
     rois = [v.roi for v in config.views]
     ids: list[str] = []

@@ -205,6 +205,8 @@ class FeatureExtractor:
         batch_size: images per onnxruntime call.
         cache_dir: directory of the feature-map cache, or None for no cache.
         pyramid_l2: L2-normalise each pyramid level block (see module doc).
+        record_keys: keep each image's content key in ``last_keys_`` even without a cache (the
+            data set's fingerprint uses them; at run time hashing would only cost time).
 
     Attributes:
         dims: feature length per kind, e.g. ``{"pooled": 1280, "pyramid": 17920}``.
@@ -222,7 +224,9 @@ class FeatureExtractor:
         batch_size: int = 16,
         cache_dir: str | os.PathLike[str] | None = None,
         pyramid_l2: bool = False,
+        record_keys: bool = False,
     ) -> None:
+        self.record_keys = bool(record_keys)
         if isinstance(kinds, str):
             kinds = (kinds,)
         kinds = tuple(kinds)
@@ -411,8 +415,9 @@ class FeatureExtractor:
         self._pending.clear()
 
     def _submit(self, image: np.ndarray, roi: Roi | None, dest: dict[str, np.ndarray], row: int) -> None:
-        key = self._key(image, roi)
-        self.last_keys_.append(key)
+        key = self._key(image, roi) if (self._cache_root is not None or self.record_keys) else ""
+        if self.record_keys:
+            self.last_keys_.append(key)
         if self._cache_root is not None:
             fmap = self._load(key)
             if fmap is not None:
