@@ -98,8 +98,9 @@ def forward_ms(model_dir: Path, image: np.ndarray, repeat: int = 60) -> dict[str
         t = time.perf_counter()
         bb.run(batch)
         fw.append(time.perf_counter() - t)
+        fresh = image.copy()  # a new image each time, as from a camera (the model keeps the last one's features)
         t = time.perf_counter()
-        model.classify(view, image)
+        model.classify(view, fresh)
         cl.append(time.perf_counter() - t)
     return {"forward": 1e3 * statistics.median(fw), "classify": 1e3 * statistics.median(cl)}
 
