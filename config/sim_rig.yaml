@@ -16,6 +16,7 @@
   ros__parameters:
     scene: insertion               # insertion | two_sided
     seed: 1                        # trial sequence; the generator's default is 0, so these are unseen trials
+    balance: true                  # aim each trial at the class that is behind so far (labels still from the physics)
     fine_classes: false            # insertion only: outcomes rim / tilted / failure / success
     width: 320
     height: 240

@@ -76,6 +76,7 @@ def reference():
 def sim_rig(ros: Any, **kw: Any) -> Any:
     from viewsel_ros.nodes.sim_rig import SimRigNode
 
+    kw.setdefault("balance", False)  # trial i = the reference scene's run_trial(i) (no steering)
     return ros.spin(SimRigNode(context=ros.context, parameter_overrides=params(**kw)))
 
 
@@ -297,7 +298,7 @@ def test_concurrent_trials_and_pose_requests_in_a_multithreaded_executor(referen
     ref = reference("insertion")
     poses = [ANY_POSE["insertion"], ref.views[2].pose, ref.views[12].pose, ref.views[7].pose]
     with SharedHarness() as h:
-        rig = SimRigNode(context=h.context, parameter_overrides=params(noise=False, rate_hz=30.0))
+        rig = SimRigNode(context=h.context, parameter_overrides=params(noise=False, rate_hz=30.0, balance=False))
         h.spin(rig, threads=3)  # trials, pose requests and publishing in different threads
         trials, mover = Peer.create(h, "trials"), Peer.create(h, "mover")
         mover.listen(Image, CAMERA, camera_qos())
@@ -555,3 +556,15 @@ def test_process_that_cannot_start_exits_1_with_one_line():
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("viewsel_ros: cannot start: ")
     assert "parameter 'scene' = 'kitchen': must be one of ['insertion', 'two_sided']" in lines[0]
+
+
+def test_balance_steers_the_live_trials_towards_both_classes(ros):
+    """With ``balance`` (the default) each trial aims at the class that is behind, as the generator
+    does; without it the insertion scene's outcomes lean to failure (rim, tilted, missed)."""
+    def successes(node) -> int:
+        return sum(dict(kv.split("=") for kv in node.run_trial()[1].split())["truth"] == "success"
+                   for _ in range(12))
+
+    steered = successes(sim_rig(ros, scene="insertion", seed=1, balance=True))
+    free = successes(sim_rig(ros, scene="insertion", seed=1, balance=False))
+    assert steered > free and steered >= 4, (steered, free)

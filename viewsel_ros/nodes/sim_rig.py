@@ -15,7 +15,9 @@ Parameters (read-only unless marked *runtime*; bad values are refused with the r
 on every runtime change)
     ``scene`` (``insertion`` | ``two_sided``, default ``insertion``), ``seed`` (int >= 0, default 1;
         the generator's default is 0, so by default the live trials are not the training bag's: trial
-        ``i`` of a seed is the same physics whatever ran before), ``fine_classes`` (bool, default
+        ``i`` of a seed is the same physics whatever ran before), ``balance`` (bool, default true,
+        *runtime*: aim each trial at the class that is behind so far, as the generator does; the label
+        still comes from the physics), ``fine_classes`` (bool, default
         false; insertion only: outcomes ``rim``/``tilted``/``failure``/``success``), ``width`` x
         ``height`` (default 320 x 240), ``noise`` (bool, default true: the trial's Gaussian pixel noise,
         drawn once per rendered frame).
@@ -227,6 +229,7 @@ class SimRigNode(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.scene: Any = None
+        self._labels: list[str] = []  # true outcomes of the trials run so far (for ``balance``)
         set_up_or_destroy(self, self._setup)
 
     # ------------------------------------------------------------------ setup
@@ -313,6 +316,8 @@ class SimRigNode(Node):
                                    check=one_of(*SCENES), **ro)
         self._seed = declare(self, "seed", 1, "seed of the trial sequence (the generator's default is 0)",
                              check=integer_in(0, 2**32 - 1), **ro)
+        declare(self, "balance", True, "aim each trial at the class that is behind so far (the label still "
+                "comes from the physics), as the generator does", check=boolean)
         self._fine_classes = declare(self, "fine_classes", False, "insertion: outcomes rim/tilted/failure/success",
                                      check=boolean, **ro)
         if self._fine_classes and self._scene_name != "insertion":
@@ -402,13 +407,17 @@ class SimRigNode(Node):
             tid = trial_id.strip() or f"{self._trial_prefix}_{index:04d}"
             scene = self.scene
             try:
+                from ..sim.generate import balancing_intent
+
+                intent = balancing_intent(self._labels) if self.get_parameter("balance").value else None
                 with scene.lock:
-                    state = scene.run_trial(index)
+                    state = scene.run_trial(index, intent=intent)
                     self._render(self.camera_pose)
             except ViewselError as exc:
                 self.get_logger().error(f"trial {tid}: {exc}")
                 return False, f"trial {tid} failed: {exc}"
             self.trials_run += 1
+            self._labels.append(state.label)
             with self._lock:
                 self.trial_id, self.truth, self.state = tid, state.label, state
             t = now_ns(self)

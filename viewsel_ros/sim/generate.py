@@ -196,7 +196,7 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
         physics_s = render_s = write_s = 0.0
         with ContractWriter(out, config, image_format=fmt, jpeg_quality=int(jpeg_quality)) as writer:
             for i in range(trials):
-                intent = _intent(labels, sim) if balance else None
+                intent = balancing_intent(labels) if balance else None
                 state = sim.run_trial(i, intent=intent)  # type: ignore[attr-defined]
                 t0 = time.perf_counter()
                 images = sim.render_views()
@@ -226,7 +226,7 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
                         seconds=time.perf_counter() - t_start)
 
 
-def _intent(labels: list[str], sim: MujocoScene) -> str | None:
+def balancing_intent(labels: list[str]) -> str | None:
     """Aim at the class that is behind (success vs. everything else); ``None`` (random) when even."""
     ok = sum(1 for lab in labels if lab == "success")
     bad = len(labels) - ok
