@@ -93,9 +93,9 @@ from std_srvs.srv import Trigger
 from ..bags import TrialReader
 from ..contract import Pose, Trial, View, ViewsConfig, load_labels_csv
 from ..errors import ViewselError
-from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS, encode_compressed, encode_image
+from ..images import encode_compressed, encode_image
 from .collector import as_string_list, string_list
-from .ros import (TrialTimers, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
+from .ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
                   pose_stamped, positive, run_node, sleep, to_stamp, validate_on_set)
 
 NODE_NAME = "viewsel_replay_rig"
@@ -194,15 +194,7 @@ class ReplayRigNode(Node):
         self._views_file = declare(self, "views_file", "", "views file (YAML); empty = every image topic", **ro)
         self._labels = declare(self, "labels", "", "labels CSV 'trial,label' overriding the outcomes", **ro)
         self._camera_topic = declare(self, "camera_topic", "", "moving camera topic; empty = fixed rig", **ro).strip()
-        self._image_type = declare(self, "image_type", "raw", "published image type: raw | compressed",
-                                   check=one_of("raw", "compressed"), **ro)
-        enc = declare(self, "encoding", "", "raw: rgb8 bgr8 rgba8 bgra8 mono8 mono16; compressed: jpeg png",
-                      check=one_of("", *RAW_ENCODINGS, *COMPRESSED_FORMATS), **ro)
-        allowed = COMPRESSED_FORMATS if self._image_type == "compressed" else tuple(RAW_ENCODINGS)
-        if enc and enc not in allowed:
-            raise ValueError(f"parameter 'encoding' = {enc!r} does not fit image_type {self._image_type!r}: "
-                             f"use one of {list(allowed)}")
-        self._encoding = enc or ("jpeg" if self._image_type == "compressed" else "rgb8")
+        self._image_type, self._encoding = declare_image_output(self, **ro)
         self._pose_service = declare(self, "pose_service", "request_pose", "GetPlan service that moves the camera",
                                      check=lambda v: "" if str(v).strip() else "must be a service name", **ro)
         self._trigger_topic = declare(self, "trigger_topic", "", "trigger topic; empty = the views file's", **ro)

@@ -252,6 +252,23 @@ async def sleep(node: Node, seconds: float, callback_group: Any = None) -> None:
     await wait_for(node, Future(), seconds, callback_group)
 
 
+def declare_image_output(node: Node, **kwargs: Any) -> tuple[str, str]:
+    """Declare a rig's ``image_type`` (raw | compressed) and ``encoding`` (empty = rgb8 / jpeg)
+    parameters; returns (image_type, encoding). An encoding that does not fit the type raises
+    ``ValueError`` naming both."""
+    from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS
+
+    image_type = declare(node, "image_type", "raw", "published image type: raw | compressed",
+                         check=one_of("raw", "compressed"), **kwargs)
+    enc = declare(node, "encoding", "", "raw: rgb8 bgr8 rgba8 bgra8 mono8 mono16; compressed: jpeg png",
+                  check=one_of("", *RAW_ENCODINGS, *COMPRESSED_FORMATS), **kwargs)
+    allowed = tuple(COMPRESSED_FORMATS) if image_type == "compressed" else tuple(RAW_ENCODINGS)
+    if enc and enc not in allowed:
+        raise ValueError(f"parameter 'encoding' = {enc!r} does not fit image_type {image_type!r}: "
+                         f"use one of {list(allowed)}")
+    return image_type, enc or ("jpeg" if image_type == "compressed" else "rgb8")
+
+
 def set_up_or_destroy(node: Node, setup: Callable[[], None]) -> None:
     """Run a node's ``setup``; on any error destroy the half-built node and re-raise. A bad topic or
     service name given in a parameter becomes a one-line ``ValueError`` (``run_node`` prints it)."""

@@ -114,9 +114,8 @@ from std_srvs.srv import Trigger
 
 from ..contract import Pose
 from ..errors import ViewselError
-from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS
 from .replay_rig import pose_distance
-from .ros import (TrialTimers, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
+from .ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
                   now_ns, one_of, pose_stamped, pose_to_msg, positive, rgb_to_compressed, rgb_to_image, run_node,
                   sleep, to_stamp, validate_on_set)
 
@@ -329,15 +328,7 @@ class SimRigNode(Node):
                               check=boolean, **ro)
         self._camera_topic = declare(self, "camera_topic", "camera/image", "the moving camera's image topic",
                                      check=_non_empty, **ro).strip()
-        self._image_type = declare(self, "image_type", "raw", "published image type: raw | compressed",
-                                   check=one_of("raw", "compressed"), **ro)
-        enc = declare(self, "encoding", "", "raw: rgb8 bgr8 rgba8 bgra8 mono8 mono16; compressed: jpeg png",
-                      check=one_of("", *RAW_ENCODINGS, *COMPRESSED_FORMATS), **ro)
-        allowed = COMPRESSED_FORMATS if self._image_type == "compressed" else tuple(RAW_ENCODINGS)
-        if enc and enc not in allowed:
-            raise ValueError(f"parameter 'encoding' = {enc!r} does not fit image_type {self._image_type!r}: "
-                             f"use one of {list(allowed)}")
-        self._encoding = enc or ("jpeg" if self._image_type == "compressed" else "rgb8")
+        self._image_type, self._encoding = declare_image_output(self, **ro)
         self._camera_reliability = declare(self, "camera_reliability", "reliable", "image QoS: reliable | best_effort",
                                            check=one_of("reliable", "best_effort"), **ro)
         self._camera_depth = declare(self, "camera_depth", 5, "image QoS depth", check=integer_in(1, 1000), **ro)
