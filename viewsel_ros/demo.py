@@ -48,7 +48,8 @@ def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10) 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     print(f"viewsel demo: MuJoCo insertion rig, {trials} training trials × 21 views → train → "
           f"{live_trials} live trials through the sim_rig and verifier nodes.\n"
-          f"It takes about 2-4 minutes on 2 cores; everything is written to {out}/", flush=True)
+          f"It takes about 1-2 minutes on 2 cores (plus building .venv the first time); output in {out}/",
+          flush=True)
     t_start = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     bag = out / "train_bag"
