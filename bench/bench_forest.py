@@ -1,0 +1,257 @@
+"""Speed and patch features of the discriminative random forest (issue 6).
+
+Data: the committed simulated rig ``bags/insertion_40`` (40 trials, views view_00..view_19 = the
+20 non-generic views; 320x240 JPEG), EfficientNet-Lite0 ``fmap`` (1280 x 7 x 7) per image.
+
+Prints
+  1. the time per tree: 100-tree forests on one 10-fold training part (36 images) of every view;
+  2. the full evaluation of the goal: 20 views x 40 trials, 10-fold CV (one repeat of 10 folds,
+     i.e. every trial predicted once; 20 x 10 x 100 = 20 000 trees), measured through
+     ``evaluation.cross_val_view_predictions`` (the generic estimator loop) unless ``--views`` reduces
+     it, then projected linearly to 20 views; the goal is < 10 min on this 2-core machine;
+  3. whether parallelism pays on 2 cores: threads (``n_jobs=2`` of the CV loop) and two joblib
+     processes (one half of the views each) on the same views;
+  4. the patch-feature comparison on the same paired splits: region-averaged backbone activations
+     (the chosen feature) vs HOG maps of the same 7x7 cells of the same 224x224 network input
+     (skimage ``hog``: 9 orientations, 16-px cells, 2x2-cell L2-Hys blocks taken every 32 px, so
+     36 values per 32x32 cell; OpenCV 5 no longer ships ``cv2.HOGDescriptor``), with the SVM on
+     pooled features (the project's baseline detector) for reference;
+  5. with ``--align``, the same forest on images aligned by ``viewsel_ros.alignment`` (ECC
+     translation to the medoid, cropped to the common area), and the alignment time per image.
+
+    .venv/bin/python bench/bench_forest.py [--views 20] [--cache /tmp/forest_bench.npz] [--align]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from viewsel_ros.evaluation import cross_val_view_predictions, make_splits, view_scores
+from viewsel_ros.forest import DiscriminativeForest
+
+REPO = Path(__file__).resolve().parents[1]
+BAG = REPO / "bags" / "insertion_40"
+VIEWS_FILE = REPO / "bags" / "insertion_40.views.yaml"
+
+
+def load_images() -> tuple[np.ndarray, np.ndarray, list[str]]:
+    from viewsel_ros.bags import read_trials
+    from viewsel_ros.contract import ViewsConfig
+
+    cfg = ViewsConfig.load(VIEWS_FILE)
+    views = [v.name for v in cfg.views if not v.generic][:20]
+    trials = read_trials(BAG, cfg)
+    images = np.stack([np.stack([t.images[v] for v in views]) for t in trials])
+    return images, np.array([t.label for t in trials]), views
+
+
+def fmaps_of(backbone, images: np.ndarray) -> np.ndarray:
+    """(m, n, 1280, 7, 7) float32 backbone maps of (m, n, H, W, 3) images."""
+    m, n = images.shape[:2]
+    out = np.empty((m, n, 1280, 7, 7), np.float32)
+    for i in range(m):
+        batch = np.stack([backbone.preprocess(im) for im in images[i]])
+        out[i] = backbone.run(batch)["fmap"]
+    return out
+
+
+def hog_maps(backbone, images: np.ndarray) -> tuple[np.ndarray, float]:
+    """(m, n, 36, 7, 7) HOG maps of the network input's 7x7 cells, and the seconds per image."""
+    import cv2
+    from skimage.feature import hog
+
+    m, n, H, W, _ = images.shape
+    y0, x0, side = backbone.crop_box(H, W)
+    out = np.empty((m, n, 36, 7, 7), np.float32)
+    t0 = time.perf_counter()
+    for i in range(m):
+        for v in range(n):
+            sq = images[i, v, y0:y0 + side, x0:x0 + side]
+            g = cv2.cvtColor(cv2.resize(sq, (224, 224), interpolation=cv2.INTER_AREA), cv2.COLOR_RGB2GRAY)
+            h = hog(g, orientations=9, pixels_per_cell=(16, 16), cells_per_block=(2, 2), block_norm="L2-Hys",
+                    feature_vector=False)  # (13, 13, 2, 2, 9) blocks every 16 px
+            out[i, v] = h[::2, ::2].reshape(7, 7, 36).transpose(2, 0, 1)
+    return out, (time.perf_counter() - t0) / (m * n)
+
+
+def cv_forest(maps: np.ndarray, labels: np.ndarray, splits, n_jobs: int = 1, **kw) -> tuple[np.ndarray, float]:
+    """Per-view 10-fold accuracy of the forest and the wall time."""
+    m, n = maps.shape[:2]
+    X = maps.reshape(m, n, -1)
+    t0 = time.perf_counter()
+    vp = cross_val_view_predictions(X, labels, splits, detector=DiscriminativeForest(**kw), n_jobs=n_jobs)
+    dt = time.perf_counter() - t0
+    return view_scores(vp)[0], dt
+
+
+def _half(args: tuple) -> tuple[np.ndarray, float]:
+    maps, labels, splits = args
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    return cv_forest(maps, labels, splits)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--views", type=int, default=20, help="views in the measured full evaluation (<= 20)")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/viewsel_forest_bench.npz"),
+                    help="where to keep the images' maps between runs")
+    ap.add_argument("--align", action="store_true", help="also evaluate the forest on aligned images")
+    ap.add_argument("--skip-parallel", action="store_true")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="write heat-map overlays of the best view (a success and a failure trial) to this PNG")
+    args = ap.parse_args()
+
+    from viewsel_ros.backbone import Backbone
+
+    backbone = Backbone(threads=2)
+    t0 = time.perf_counter()
+    images, labels, views = load_images()
+    counts = ", ".join(f"{c}: {k}" for c, k in zip(*np.unique(labels, return_counts=True)))
+    print(f"data: {BAG.name}, {images.shape[0]} trials x {len(views)} views of {images.shape[3]}x{images.shape[2]}, "
+          f"classes {counts} (read in {time.perf_counter() - t0:.1f} s)")
+    if args.cache.exists():
+        with np.load(args.cache, allow_pickle=False) as z:
+            fm, hg, hog_s = z["fmap"], z["hog"], float(z["hog_s"])
+    else:
+        t0 = time.perf_counter()
+        fm = fmaps_of(backbone, images)
+        print(f"backbone maps: {1000 * (time.perf_counter() - t0) / (fm.shape[0] * fm.shape[1]):.1f} ms per image")
+        hg, hog_s = hog_maps(backbone, images)
+        np.savez(args.cache, fmap=fm, hog=hg, hog_s=np.array(hog_s))
+    m, n = fm.shape[:2]
+    splits = make_splits(labels, folds=10, repeats=1, seed=0)
+
+    # 1. time per tree on one training part of every view (BLAS on one thread, as in the CV loop)
+    tr = splits[0][0]
+    per_tree = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        DiscriminativeForest(n_estimators=5).fit(fm[tr, 0], labels[tr])  # warm-up
+        splits_n, depth = [], []
+        for v in range(n):
+            t0 = time.perf_counter()
+            f = DiscriminativeForest(n_estimators=100, random_state=0).fit(fm[tr, v], labels[tr])
+            per_tree.append((time.perf_counter() - t0) / 100)
+            splits_n.append(f.n_splits_)
+            depth.append(f.depth_)
+    pt = np.asarray(per_tree) * 1000
+    x1 = fm[splits[0][1][:1], 0]
+    t0 = time.perf_counter()
+    for _ in range(20):
+        f.predict_proba(x1)
+    t_pred = (time.perf_counter() - t0) / 20
+    t0 = time.perf_counter()
+    for _ in range(20):
+        f.heatmap(x1[0])
+    t_heat = (time.perf_counter() - t0) / 20
+    size = sum(np.asarray(a).nbytes for a in f.to_arrays().values())
+    print(f"\n1. per tree (100-tree forests, {tr.size} training images, 1280 x 7 x 7 maps, 25 patches per node, "
+          f"3 node folds): mean {pt.mean():.1f} ms, min {pt.min():.1f}, max {pt.max():.1f} ms over {n} views "
+          f"(goal <= 30 ms); splits per forest {np.mean(splits_n):.0f}, deepest path {max(depth)} splits")
+    print(f"   run time (numpy only), one image: predict_proba {1000 * t_pred:.1f} ms, heat map "
+          f"{1000 * t_heat:.1f} ms; stored arrays {size / 2**20:.2f} MB per view")
+
+    # 2. the full evaluation, measured (or reduced and projected)
+    nv = min(args.views, n)
+    acc, dt = cv_forest(fm[:, :nv], labels, splits)
+    trees = nv * len(splits) * 100
+    proj = dt * 20 / nv
+    print(f"\n2. full evaluation: {nv} views x {m} trials, 10-fold CV (1 repeat of 10 folds), 100 trees: "
+          f"{trees} trees in {dt:.1f} s measured = {1000 * dt / trees:.1f} ms per tree incl. prediction; "
+          f"{'measured' if nv == 20 else 'projected to 20 views'}: {proj:.0f} s = {proj / 60:.1f} min (goal < 10 min)")
+    print(f"   forest 10-fold accuracy per view: {' '.join(f'{a:.2f}' for a in acc)}")
+    print(f"   mean over views {acc.mean():.3f}, best {views[int(np.argmax(acc))]} {acc.max():.3f}")
+    if nv == 20 and n == 20:
+        print("   (a 10 x 10 repeated CV, as the paper's Table II, is 10x this: "
+              f"{10 * proj / 60:.0f} min; the nested static selection reuses these fits)")
+
+    if args.figure is not None:
+        from viewsel_ros.heatmap import backbone_box, overlay, write_png
+
+        best = int(np.argmax(acc))
+        full = DiscriminativeForest(random_state=0).fit(fm[:, best], labels)
+        tiles = []
+        for cls in np.unique(labels):
+            i = int(np.flatnonzero(labels == cls)[0])
+            img = images[i, best]
+            box = backbone_box(backbone, *img.shape[:2])
+            tiles += [img, overlay(img, full.heatmap(fm[i, best]), box=box)]
+        write_png(args.figure, np.concatenate(tiles, axis=1))
+        print(f"   heat maps of {views[best]} (forest on all 40 trials; per class: image, overlay) -> {args.figure}")
+
+    # 3. parallelism on 2 cores
+    if not args.skip_parallel:
+        sub = fm[:, :4]
+        acc1, t1 = cv_forest(sub, labels, splits, n_jobs=1)
+        acc2, t2 = cv_forest(sub, labels, splits, n_jobs=2)
+        from joblib import Parallel, delayed
+
+        t0 = time.perf_counter()
+        halves = Parallel(n_jobs=2, backend="loky")(delayed(_half)((sub[:, i:i + 2], labels, splits)) for i in (0, 2))
+        tp = time.perf_counter() - t0
+        accp = np.concatenate([h[0] for h in halves])
+        assert np.array_equal(acc1, acc2) and np.array_equal(acc1, accp), "parallel runs must give the same result"
+        print(f"\n3. 4 views x 10 folds: serial {t1:.1f} s, 2 threads (n_jobs=2) {t2:.1f} s, "
+              f"2 joblib processes {tp:.1f} s (incl. worker start-up); identical predictions")
+
+    # 4. patch features: fmap region means vs HOG maps, same forest, same splits
+    acc_h, dt_h = cv_forest(hg, labels, splits)
+    acc_f = acc if nv == 20 else cv_forest(fm, labels, splits)[0]
+    from viewsel_ros.detectors import decisions_to_index, oof_decisions
+
+    pooled = fm.mean(axis=(3, 4))
+    svm = []
+    for v in range(n):
+        y_idx = np.searchsorted(np.unique(labels), labels)
+        dec = oof_decisions(pooled[:, v].astype(np.float64), y_idx, 2, splits)
+        pred = np.empty(m, dtype=int)
+        for (_, te), d in zip(splits, dec):
+            pred[te] = decisions_to_index(d)
+        svm.append((pred == y_idx).mean())
+    svm = np.asarray(svm)
+    print("\n4. patch features, 20 views, the same 10 folds (accuracy: mean over views / best view):")
+    print(f"   forest on fmap region means (1280-d per patch): {acc_f.mean():.3f} / {acc_f.max():.3f}; "
+          f"features: 0 ms extra per image (the backbone's map, {1280 * 49 * 4 // 1024} kB)")
+    print(f"   forest on HOG cell maps (36-d per cell):        {acc_h.mean():.3f} / {acc_h.max():.3f}; "
+          f"features: {1000 * hog_s:.1f} ms per image extra; CV {dt_h:.0f} s")
+    print(f"   (SVM on pooled fmap, the baseline detector:    {svm.mean():.3f} / {svm.max():.3f})")
+    better = int((acc_f > acc_h).sum()), int((acc_f < acc_h).sum())
+    print(f"   fmap better on {better[0]} views, HOG better on {better[1]}, equal on {n - sum(better)}")
+
+    # 5. alignment
+    if args.align:
+        from viewsel_ros.alignment import fit_alignment
+
+        t0 = time.perf_counter()
+        aligned = []
+        fails: dict[str, int] = {}
+        crops = []
+        for v in range(n):
+            res = fit_alignment(list(images[:, v]))
+            for r in res.failed:
+                kind = ("correlation below min_correlation" if "min_correlation" in r.reason else
+                        "shift exceeds max_shift" if "max_shift" in r.reason else r.reason.split(":")[0])
+                fails[kind] = fails.get(kind, 0) + 1
+            crops.append(res.model.crop)
+            aligned.append(res.aligned)
+        ta = (time.perf_counter() - t0) / (m * n)
+        fa = np.empty_like(fm)
+        for v in range(n):
+            batch = np.stack([backbone.preprocess(im) for im in aligned[v]])
+            fa[:, v] = backbone.run(batch)["fmap"]
+        acc_a, _ = cv_forest(fa, labels, splits)
+        area = np.mean([w * h for _, _, w, h in crops]) / (images.shape[2] * images.shape[3])
+        print(f"\n5. alignment (ECC translation, medoid reference): {1000 * ta:.0f} ms per image, "
+              f"{sum(fails.values())} of {m * n} images failed ({', '.join(f'{k}: {c}' for k, c in fails.items())}); "
+              f"the common area keeps {100 * area:.0f} % of the image on average")
+        print(f"   forest on aligned images: {acc_a.mean():.3f} / {acc_a.max():.3f} "
+              f"(raw: {acc_f.mean():.3f} / {acc_f.max():.3f})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,698 @@
+"""Fine-grained discriminative random forest (paper section III-A; Yao, Khosla & Fei-Fei, CVPR 2011).
+
+A *discriminative decision tree* puts a strong classifier at every node: the node samples
+``n_patches`` random patches (random position, width and height), trains a linear SVM on each
+patch's features *together with the decision values of all the node's ancestors* (the augmented
+state), and keeps the patch whose split has the highest information gain. A forest grows
+``n_estimators`` such trees on bootstrap samples; its probabilities are the mean of the trees'
+leaf distributions. Paper defaults (section IV-A): 100 trees, depth 10, at least 11 samples per
+node. Prediction, heat maps and the plain-array format live in :mod:`viewsel_ros.forest_runtime`
+(numpy only); this module learns.
+
+Patch features: region-averaged backbone activations (chosen)
+    An image is the backbone's last convolutional map ``fmap`` (C=1280 channels on a 7x7 grid for
+    EfficientNet-Lite0, already computed and cached for the SVM detectors). A patch is a rectangle
+    of grid cells (each cell is 32x32 pixels of the 224x224 network input; 784 rectangles exist on
+    7x7) and its features are the C channel averages over the rectangle (O(1) per patch from an
+    integral image). The alternative the issue names, HOG on the pixels of the same rectangles, was
+    measured on the same data and splits by ``bench/bench_forest.py`` (``bags/insertion_40``, 20
+    views x 40 trials, 10-fold CV; HOG maps with 36 values per 32x32 cell of the same 224x224
+    network input, the same forest): mean accuracy over the views 0.806 with the activations vs
+    0.750 with HOG (best view 0.925 vs 0.950; the SVM on pooled activations: 0.730 / 0.925), and
+    HOG costs 5.3 ms more per image while the activations cost nothing extra: the verifier has
+    the map from the backbone anyway. So the activations are the forest's features.
+
+How a node is trained (all nodes of one depth of all trees at once)
+    * Channel scaling: every channel is divided by its std over all training images and cells
+      (computed once per fit); the patch features of a node are centred on the node's (bootstrap
+      weighted) mean and scaled by one number per patch so that their mean squared norm is 1;
+      each ancestor decision value is standardized on the node's samples and weighted by
+      ``ancestor_weight`` (so one ancestor counts as much as the whole patch block).
+    * Shared Gram matrices: with that scaling the Gram matrix of any patch on any set of training
+      images is a centred, scaled slice of one raw Gram matrix per rectangle, ``K_R[i, j] =
+      <mean_R(fmap_i), mean_R(fmap_j)>``. All 784 of them come from one (m*S*S) x (m*S*S) product
+      of the cell vectors (a float32 GEMM, ~50 ms for 36 images) contracted with rectangle indicator
+      matrices, so a node's candidate patches cost no feature work at all. (The price: channels are
+      scaled once per fit, not per node as :class:`~viewsel_ros.detectors.SVMDetector` scales its
+      features; with a dozen images per node per-node statistics would be noise anyway.)
+    * Batched SVMs: every candidate of every open node of every tree is solved in one call of the
+      project's batched SMO (:func:`viewsel_ros.detectors._smo`, libsvm's algorithm); bootstrap
+      duplicates are box constraints ``C * count`` (exactly equivalent to repeating the sample),
+      classes are balanced on the weighted counts (``class_weight="balanced"``).
+    * Honest split scoring and routing (beyond the paper): a linear SVM on ~1280 patch features
+      separates the few dozen training images of a node perfectly on *any* patch, so in-sample
+      information gain cannot tell patches apart and every child would be pure. Each candidate is
+      therefore scored by the information gain of its *out-of-fold* decisions (``node_folds``
+      stratified folds of the node's distinct images, all solved in the same batched call), the
+      chosen patch's SVM is then refitted on all the node's images, and the training images
+      descend by their out-of-fold decisions, which are also the ancestor values the children
+      see. The leaves' class distributions are thus estimated on decisions the images did not
+      train, like the ones test images get.
+    * Multi-class (Yao et al.): each candidate splits the classes present at the node into two
+      random groups; the gain is measured on the real classes.
+    * The node's class probability (heat maps) is a Platt sigmoid of its decision value, fitted
+      on the out-of-fold decisions of the chosen patch.
+    * Speed (``bench/bench_forest.py``, this 2-core machine): ~7 ms per tree of 36 images
+      (25 patches x 3 folds per node, ~3 splits per tree); the 20-view x 40-trial 10-fold
+      evaluation (20 000 trees) takes ~2.5 min. Neither threads nor processes pay on these 2 vCPUs
+      (measured), so the trees are grown serially, vectorised over all nodes of a depth.
+    * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
+      samples, when pure, when a class present has fewer than 2 distinct images (no held-out
+      scoring possible) or when no candidate has a positive gain.
+
+Input of :meth:`DiscriminativeForest.fit`: one view's maps, float (m, C, S, S), or flattened
+``fmap.reshape(m, -1)`` (m, C*S*S) with ``grid_size`` = S (so the estimator also runs through
+:func:`viewsel_ros.evaluation.cross_val_view_predictions` on (m, n_views, C*S*S) features).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin
+from threadpoolctl import threadpool_limits
+
+from .detectors import _smo
+from .errors import ConfigError, DataError
+from .forest_runtime import (
+    FOREST_ARRAYS_FORMAT,
+    ForestRuntime,
+    as_fmaps,
+    check_forest_arrays,
+    integral_maps,
+    region_means,
+)
+
+__all__ = ["FOREST_ARRAYS_FORMAT", "GRAM_MAX_BYTES", "DiscriminativeForest", "rectangles"]
+
+_MIN_GAIN = 1e-9
+# Memory of one block of the cell Gram matrix and its contractions in _rect_grams.
+_GRAM_BLOCK_BYTES = 64 * 2**20
+#: Largest rectangle Gram array (n_rectangles x m x m float32; 784 rectangles on 7x7) a fit allocates.
+GRAM_MAX_BYTES = 2 * 2**30
+
+
+def rectangles(S: int) -> tuple[np.ndarray, np.ndarray]:
+    """All cell rectangles of an S x S grid and the interval index table.
+
+    Args:
+        S: grid side.
+
+    Returns:
+        ``(rects, interval_id)``: (R, 4) int ``[r0, r1, c0, c1]`` with ``R = (S(S+1)/2)^2``; rectangle
+        ``rid = interval_id[r0, r1] * n_intervals + interval_id[c0, c1]``.
+    """
+    ivals = [(a, b) for a in range(S) for b in range(a + 1, S + 1)]
+    iid = np.full((S + 1, S + 1), -1, dtype=np.intp)
+    for t, (a, b) in enumerate(ivals):
+        iid[a, b] = t
+    iv = np.asarray(ivals, dtype=np.intp)
+    rows = np.repeat(iv, len(ivals), axis=0)
+    cols = np.tile(iv, (len(ivals), 1))
+    return np.concatenate([rows, cols], axis=1), iid
+
+
+def _rect_grams(Fs: np.ndarray) -> np.ndarray:
+    """Raw Gram matrices of the region means of every rectangle: (R, m, m) float32.
+
+    ``K[rid, i, j] = <mean_R(Fs_i), mean_R(Fs_j)>`` with the rectangle order of :func:`rectangles`.
+    The (m*S*S)^2 cell Gram matrix is computed in blocks of images (at most ~64 MB at a time).
+    """
+    m, C, S, _ = Fs.shape
+    M = np.ascontiguousarray(Fs.transpose(0, 2, 3, 1)).reshape(m * S * S, C)
+    ivals = [(a, b) for a in range(S) for b in range(a + 1, S + 1)]
+    nI = len(ivals)
+    E = np.zeros((S, S, nI), dtype=np.float32)
+    for t, (a, b) in enumerate(ivals):
+        E[a:b, a:b, t] = 1.0
+    E = E.reshape(S * S, nI)
+    ln = np.asarray([b - a for a, b in ivals], dtype=np.float64)
+    inv_area2 = (1.0 / np.square(ln[:, None] * ln[None, :])).reshape(-1).astype(np.float32)
+    K = np.empty((nI * nI, m, m), dtype=np.float32)
+    step = max(1, int(_GRAM_BLOCK_BYTES // (4 * 3 * (S * S) ** 2 * m)))
+    for i0 in range(0, m, step):
+        i1 = min(m, i0 + step)
+        b = i1 - i0
+        G = M[i0 * S * S:i1 * S * S] @ M.T  # <cell a of image i, cell b of image j>, float32
+        # G[i, ar, ac, j, br, bc] -> (i, j, ac, bc, ar, br): contract (ar, br) with the row intervals ...
+        Gt = G.reshape(b, S, S, m, S, S).transpose(0, 3, 2, 5, 1, 4).reshape(b * m * S * S, S * S)
+        T1 = (Gt @ E).reshape(b * m, S * S, nI)
+        # ... then (ac, bc) with the column intervals
+        T2 = np.matmul(T1.transpose(0, 2, 1), E).reshape(b, m, nI * nI)  # (i, j, rows x cols)
+        K[:, i0:i1, :] = (T2 * inv_area2).transpose(2, 0, 1)
+    return K
+
+
+def _entropy(counts: np.ndarray) -> np.ndarray:
+    """Entropy (nats) of weighted class counts along the last axis."""
+    tot = counts.sum(axis=-1, keepdims=True)
+    p = np.divide(counts, tot, out=np.zeros_like(counts), where=tot > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lg = np.where(p > 0, np.log(np.where(p > 0, p, 1.0)), 0.0)
+    return -(p * lg).sum(axis=-1)
+
+
+def _platt_batch(f: np.ndarray, pos: np.ndarray, w: np.ndarray, max_iter: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Platt scaling of many problems at once: ``p = sigmoid(a f + b)``.
+
+    Platt's smoothed targets ``(N+ + 1)/(N+ + 2)``, ``1/(N- + 2)`` on weighted counts, Newton's
+    method with backtracking (as :func:`viewsel_ros.detectors._platt`, batched and weighted); a
+    fit with ``a < 0`` becomes ``a = 0``, ``b = logit(mean target)``.
+
+    Args:
+        f: (P, n) decision values. pos: (P, n) bool positives. w: (P, n) weights (0 = padding).
+
+    Returns:
+        ``(a, b)``, each (P,).
+    """
+    n1 = (w * pos).sum(axis=1, keepdims=True)
+    n0 = (w * ~pos).sum(axis=1, keepdims=True)
+    t = np.where(pos, (n1 + 1.0) / (n1 + 2.0), 1.0 / (n0 + 2.0))
+    P = f.shape[0]
+    a = np.zeros(P)
+    b = np.log((n1[:, 0] + 1.0) / (n0[:, 0] + 1.0))
+
+    def nll(a_: np.ndarray, b_: np.ndarray) -> np.ndarray:
+        z = f * a_[:, None] + b_[:, None]
+        return (w * (t * np.logaddexp(0.0, -z) + (1.0 - t) * np.logaddexp(0.0, z))).sum(axis=1)
+
+    fval = nll(a, b)
+    going = np.ones(P, dtype=bool)
+    for _ in range(max_iter):
+        z = f * a[:, None] + b[:, None]
+        p = np.exp(-np.logaddexp(0.0, -z))
+        d1 = w * (p - t)
+        g1, g2 = (d1 * f).sum(axis=1), d1.sum(axis=1)
+        d2 = w * p * (1.0 - p)
+        h11 = 1e-12 + (d2 * f * f).sum(axis=1)
+        h22 = 1e-12 + d2.sum(axis=1)
+        h21 = (d2 * f).sum(axis=1)
+        going &= (np.abs(g1) >= 1e-5) | (np.abs(g2) >= 1e-5)
+        if not going.any():
+            break
+        det = h11 * h22 - h21 * h21
+        da = -(h22 * g1 - h21 * g2) / det
+        db = -(-h21 * g1 + h11 * g2) / det
+        gd = g1 * da + g2 * db
+        step = np.ones(P)
+        todo = going.copy()
+        while todo.any():
+            na, nb = a + step * da, b + step * db
+            nf = nll(na, nb)
+            ok = todo & (nf < fval + 1e-4 * step * gd)
+            a, b, fval = np.where(ok, na, a), np.where(ok, nb, b), np.where(ok, nf, fval)
+            todo &= ~ok
+            step = np.where(todo, step / 2.0, step)
+            stuck = todo & (step < 1e-10)
+            going &= ~stuck
+            todo &= ~stuck
+    tm = (w * t).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
+    flat = a < 0.0
+    b = np.where(flat, np.log(tm / (1.0 - tm)), b)
+    return np.where(flat, 0.0, a), b
+
+
+class _Builder:
+    """Grows all trees of one forest level by level (one batched SVM call per level and phase)."""
+
+    def __init__(self, est: DiscriminativeForest, F: np.ndarray, y_idx: np.ndarray, k: int) -> None:
+        self.est = est
+        m, C, S, _ = F.shape
+        self.m, self.C, self.S, self.k = m, C, S, k
+        self.y = y_idx
+        Y1 = np.zeros((m, k))
+        Y1[np.arange(m), y_idx] = 1.0
+        self.Y1 = Y1
+        F64 = F.astype(np.float64)
+        mean = F64.mean(axis=(0, 2, 3))
+        var = np.square(F64 - mean[None, :, None, None]).mean(axis=(0, 2, 3))
+        tiny = var <= 1e-12 * max(float(var.max(initial=0.0)), 1e-300)
+        self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
+        # Centring every channel on its global mean changes no node's centred Gram matrix (a common
+        # shift of all feature vectors) but keeps the float32 products free of cancellation.
+        Fs = ((F64 - mean[None, :, None, None]) / self.scale[None, :, None, None]).astype(np.float32)
+        self.K_all = _rect_grams(Fs)
+        self.rects, self.iid = rectangles(S)
+        self.nI = (S * (S + 1)) // 2
+        self.II = integral_maps(F)  # raw maps: the stored coefficients act on raw region means
+        self.L = int(est.max_depth)
+        # output
+        self.nodes: list[dict[str, Any]] = []
+        self.splits: list[dict[str, Any]] = []
+
+    # -- node bookkeeping
+    def new_node(self, depth: int, idx: np.ndarray, w: np.ndarray) -> int:
+        counts = (self.Y1[idx] * w[:, None]).sum(axis=0)
+        self.nodes.append({"depth": depth, "left": -1, "right": -1, "split": -1,
+                           "value": counts / counts.sum()})
+        return len(self.nodes) - 1
+
+    def grow(self, rngs: list[np.random.Generator]) -> None:
+        est = self.est
+        open_: list[dict[str, Any]] = []
+        for t, rng in enumerate(rngs):
+            if est.bootstrap:
+                cnt = np.bincount(rng.integers(0, self.m, self.m), minlength=self.m)
+            else:
+                cnt = np.ones(self.m, dtype=np.int64)
+            idx = np.flatnonzero(cnt)
+            w = cnt[idx].astype(np.float64)
+            nid = self.new_node(0, idx, w)
+            open_.append({"node": nid, "tree": t, "idx": idx, "w": w, "anc": np.zeros((idx.size, 0))})
+        self.roots = [o["node"] for o in open_]
+        for depth in range(self.L + 1):
+            if not open_:
+                break
+            open_ = self.level(open_, depth, rngs)
+
+    # -- one level
+    def level(self, open_: list[dict[str, Any]], depth: int, rngs: list[np.random.Generator]) -> list[dict[str, Any]]:
+        est, S, k = self.est, self.S, self.k
+        P = int(est.n_patches)
+        cand: list[dict[str, Any]] = []
+        for o in open_:
+            idx, w = o["idx"], o["w"]
+            yl = self.y[idx]
+            ucount = np.bincount(yl, minlength=k)
+            present = np.flatnonzero(ucount)
+            if (depth >= self.L or w.sum() < est.min_samples_split or present.size < 2
+                    or (k == 2 and ucount.min() < 2)):
+                continue
+            rng = rngs[o["tree"]]
+            hs = rng.integers(1, S + 1, P)
+            r0 = rng.integers(0, S - hs + 1)
+            ws = rng.integers(1, S + 1, P)
+            c0 = rng.integers(0, S - ws + 1)
+            rid = self.iid[r0, r0 + hs] * self.nI + self.iid[c0, c0 + ws]
+            if k == 2:
+                pos_group = np.tile(np.array([False, True]), (P, 1))
+            else:
+                pos_group = np.zeros((P, k), dtype=bool)
+                for p in range(P):
+                    perm = rng.permutation(present)
+                    cut = int(rng.integers(1, present.size))
+                    pos_group[p, perm[:cut]] = True
+            kf = int(min(est.node_folds, max(2, ucount[present].min())))
+            fold = np.empty(idx.size, dtype=np.intp)
+            for c in present:
+                mem = np.flatnonzero(yl == c)
+                fold[rng.permutation(mem)] = (int(rng.integers(kf)) + np.arange(mem.size)) % kf
+            cand.append({**o, "rid": rid, "pos_group": pos_group, "kf": kf, "fold": fold})
+        nxt: list[dict[str, Any]] = []
+        if cand:
+            nxt = self.split_nodes(cand, depth)
+        return nxt
+
+    def split_nodes(self, cand: list[dict[str, Any]], depth: int) -> list[dict[str, Any]]:
+        est, k = self.est, self.k
+        P = int(est.n_patches)
+        J = len(cand)
+        n_max = max(c["idx"].size for c in cand)
+        kfm = max(c["kf"] for c in cand)
+        B = J * P
+        Iidx = np.zeros((J, n_max), dtype=np.intp)
+        mask = np.zeros((J, n_max), dtype=bool)
+        W = np.zeros((J, n_max))
+        fold = np.full((J, n_max), -1, dtype=np.intp)
+        Ka = np.zeros((J, n_max, n_max))
+        anc_std = []
+        rid = np.empty((J, P), dtype=np.intp)
+        posg = np.empty((J, P, k), dtype=bool)
+        for j, c in enumerate(cand):
+            n = c["idx"].size
+            Iidx[j, :n] = c["idx"]
+            mask[j, :n] = True
+            W[j, :n] = c["w"]
+            fold[j, :n] = c["fold"]
+            rid[j] = c["rid"]
+            posg[j] = c["pos_group"]
+            A = c["anc"]
+            wn = c["w"] / c["w"].sum()
+            am = wn @ A if A.shape[1] else np.zeros(0)
+            asd = np.sqrt(np.maximum(wn @ np.square(A - am), 0.0)) if A.shape[1] else np.zeros(0)
+            asd = np.where(asd > 1e-12, asd, np.inf)  # a constant ancestor carries nothing: weight 0
+            Az = (A - am) / asd
+            anc_std.append((am, asd, Az))
+            if A.shape[1]:
+                Ka[j, :n, :n] = float(est.ancestor_weight) * (Az @ Az.T)
+        wn = W / W.sum(axis=1, keepdims=True)
+        # candidate Gram matrices (B, n_max, n_max): centred, unit mean squared norm, + ancestors
+        ridf = rid.reshape(B)
+        Ib = np.repeat(Iidx, P, axis=0)
+        Kr = self.K_all[ridf[:, None, None], Ib[:, :, None], Ib[:, None, :]].astype(np.float64)
+        wnb = np.repeat(wn, P, axis=0)
+        mb = np.repeat(mask, P, axis=0)
+        Kw = np.einsum("bij,bj->bi", Kr, wnb)
+        cc = np.einsum("bi,bi->b", Kw, wnb)
+        Kc = Kr - Kw[:, :, None] - Kw[:, None, :] + cc[:, None, None]
+        Kc *= mb[:, :, None] & mb[:, None, :]
+        nu = np.einsum("bii,bi->b", Kc, wnb)
+        okc = nu > 1e-12 * np.maximum(np.einsum("bii,bi->b", Kr, wnb), 1e-300)
+        nu = np.where(okc, nu, 1.0)
+        K = Kc / nu[:, None, None] + np.repeat(Ka, P, axis=0)
+        # targets (B, n_max): +1 for the positive group
+        ycls = self.y[Iidx]  # (J, n_max), padding reads image 0 (masked)
+        ypm = np.where(np.take_along_axis(np.repeat(posg, n_max, axis=1).reshape(J, P, n_max, k),
+                                          ycls[:, None, :, None], axis=3)[..., 0], 1.0, -1.0).reshape(B, n_max)
+        ypm = np.where(mb, ypm, 1.0)
+        Wb = np.repeat(W, P, axis=0)
+        foldb = np.repeat(fold, P, axis=0)
+        # out-of-fold problems: (B, kfm) with dummies (no valid entry) where a node has fewer folds
+        valid = mb[:, None, :] & (foldb[:, None, :] != np.arange(kfm)[None, :, None])
+        kfb = np.repeat([c["kf"] for c in cand], P)
+        valid &= (np.arange(kfm)[None, :] < kfb[:, None])[:, :, None]
+        yv = np.broadcast_to(ypm[:, None, :], valid.shape)
+        Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
+        kof = np.repeat(np.arange(B), kfm)
+        alpha, bias = _smo(K, kof, yv.reshape(-1, n_max).copy(), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
+                           float(est.tol))
+        D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
+        D += bias.reshape(B, kfm)[:, :, None]
+        held = mb[:, None, :] & (foldb[:, None, :] == np.arange(kfm)[None, :, None])
+        oof = (D * held).sum(axis=1)  # (B, n_max)
+        # information gain of the out-of-fold split on the real classes
+        Yw = self.Y1[Ib] * (Wb * mb)[:, :, None]
+        right = (oof > 0) & mb
+        cR = np.einsum("bi,bik->bk", right.astype(np.float64), Yw)
+        call = Yw.sum(axis=1)
+        cL = call - cR
+        tot = call.sum(axis=1)
+        gain = _entropy(call) - (cR.sum(1) / tot) * _entropy(cR) - (cL.sum(1) / tot) * _entropy(cL)
+        gain = np.where(okc, gain, -np.inf).reshape(J, P)
+        best = np.argmax(gain, axis=1)
+        split_j = np.flatnonzero(gain[np.arange(J), best] > _MIN_GAIN)
+        if split_j.size == 0:
+            return []
+        bsel = split_j * P + best[split_j]
+        # refit the chosen patches on all the node's images
+        v_all = mb[bsel]
+        Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
+        a_all, b_all = _smo(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
+        # node probabilities: Platt on the out-of-fold decisions of the chosen patch
+        ca, cb = _platt_batch(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
+        nxt: list[dict[str, Any]] = []
+        for q, j in enumerate(split_j):
+            c = cand[j]
+            b = int(bsel[q])
+            n = c["idx"].size
+            ay = (a_all[q] * ypm[b])[:n]
+            r = self.rects[ridf[b]]
+            f = region_means(self.II, c["idx"], np.broadcast_to(r, (n, 4)))  # raw region means (n, C)
+            mu = wn[j, :n] @ f
+            coef = (ay @ (f - mu)) / (self.scale ** 2 * nu[b])
+            am, asd, Az = anc_std[j]
+            anc = np.zeros(self.L)
+            anc[:depth] = float(est.ancestor_weight) * (ay @ Az) / asd
+            inter = float(b_all[q]) - float(mu @ coef) - float(am @ anc[:depth])
+            sid = len(self.splits)
+            self.splits.append({"rect": r.copy(), "coef": coef, "anc_coef": anc, "intercept": inter,
+                                "calib_a": float(ca[q]), "calib_b": float(cb[q]), "pos_group": posg[j, best[j]].copy()})
+            node = self.nodes[c["node"]]
+            node["split"] = sid
+            go = oof[b, :n] > 0
+            for side, sel in (("left", ~go), ("right", go)):
+                idx = c["idx"][sel]
+                w = c["w"][sel]
+                child = self.new_node(depth + 1, idx, w)
+                node[side] = child
+                anc_c = np.concatenate([c["anc"][sel], oof[b, :n][sel][:, None]], axis=1)
+                nxt.append({"node": child, "tree": c["tree"], "idx": idx, "w": w, "anc": anc_c})
+        return nxt
+
+    def _box(self, y: np.ndarray, w: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Balanced, bootstrap-weighted box constraints ``C * w_i * W / (2 W_side(i))`` (0 off ``valid``)."""
+        wv = np.where(valid, w, 0.0)
+        pos = (wv * (y > 0)).sum(axis=-1, keepdims=True)
+        neg = (wv * (y < 0)).sum(axis=-1, keepdims=True)
+        tot = pos + neg
+        with np.errstate(divide="ignore", invalid="ignore"):
+            side = np.where(y > 0, tot / (2.0 * pos), tot / (2.0 * neg))
+            return np.where(valid & np.isfinite(side), float(self.est.C) * wv * side, 0.0)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        N, Ns, k = len(self.nodes), len(self.splits), self.k
+        d = {
+            "tree_root": np.asarray(self.roots, dtype=np.int32),
+            "left": np.asarray([n["left"] for n in self.nodes], dtype=np.int32),
+            "right": np.asarray([n["right"] for n in self.nodes], dtype=np.int32),
+            "split": np.asarray([n["split"] for n in self.nodes], dtype=np.int32),
+            "depth": np.asarray([n["depth"] for n in self.nodes], dtype=np.int16),
+            "value": np.asarray([n["value"] for n in self.nodes], dtype=np.float64).reshape(N, k),
+        }
+        sp = self.splits
+        d["rect"] = np.asarray([s["rect"] for s in sp], dtype=np.int16).reshape(Ns, 4)
+        d["coef"] = np.asarray([s["coef"] for s in sp], dtype=np.float32).reshape(Ns, self.C)
+        d["anc_coef"] = np.asarray([s["anc_coef"] for s in sp], dtype=np.float64).reshape(Ns, self.L)
+        for key in ("intercept", "calib_a", "calib_b"):
+            d[key] = np.asarray([s[key] for s in sp], dtype=np.float64).reshape(Ns)
+        d["pos_group"] = np.asarray([s["pos_group"] for s in sp], dtype=bool).reshape(Ns, k)
+        return d
+
+
+class DiscriminativeForest(ClassifierMixin, BaseEstimator):
+    """Random forest of discriminative decision trees on feature-map patches (see module doc).
+
+    Args:
+        n_estimators: trees (paper: 100).
+        max_depth: deepest split depth + 1, i.e. the longest root-to-leaf path (paper: 10).
+        min_samples_split: nodes with fewer (bootstrap-weighted) training samples are leaves (paper: 11).
+        n_patches: random patches tried per node (on ``bags/insertion_40``, 20 views, 10-fold CV,
+            mean accuracy: 10 -> 0.789, 15 -> 0.805, 25 -> 0.806, 50 -> 0.809 at 1.6x the time).
+        node_folds: folds of the out-of-fold scoring of a node's candidates (>= 2; 2 was as accurate
+            there, 0.808, and 20 % faster).
+        C: SVM regularisation on the normalised patch features (see module doc; 0.1 -> 0.694,
+            1 -> 0.806, 10 -> 0.809 there).
+        ancestor_weight: weight of each standardized ancestor decision value in the node SVMs
+            (0 switches the augmentation off).
+        bootstrap: grow each tree on a bootstrap sample (False: every tree on all samples).
+        grid_size: S of flattened input maps (and the grid every input must have).
+        tol: SMO stopping tolerance.
+        random_state: seed (int) of everything random; None: fresh entropy (not reproducible).
+
+    Attributes:
+        classes_: sorted class names. n_features_in_: C * S * S. n_channels_: C. grid_size_: S.
+        channel_scale_: (C,) channel std used to normalise the maps before the Gram matrices.
+        n_nodes_, n_splits_: totals over the trees. depth_: deepest split depth reached + 1.
+        runtime_: the :class:`~viewsel_ros.forest_runtime.ForestRuntime` on the learned arrays (all
+        prediction goes through it, so :meth:`to_arrays` / :meth:`from_arrays` round trips predict
+        identically).
+    """
+
+    def __init__(self, n_estimators: int = 100, max_depth: int = 10, min_samples_split: int = 11,
+                 n_patches: int = 25, node_folds: int = 3, C: float = 1.0, ancestor_weight: float = 1.0,
+                 bootstrap: bool = True, grid_size: int = 7, tol: float = 1e-3,
+                 random_state: int | None = 0) -> None:
+        self.n_estimators = n_estimators
+        self.max_depth = max_depth
+        self.min_samples_split = min_samples_split
+        self.n_patches = n_patches
+        self.node_folds = node_folds
+        self.C = C
+        self.ancestor_weight = ancestor_weight
+        self.bootstrap = bootstrap
+        self.grid_size = grid_size
+        self.tol = tol
+        self.random_state = random_state
+
+    # -- fitting
+    def _check_params(self) -> None:
+        def pos_int(name: str, lo: int) -> None:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ConfigError(f"DiscriminativeForest.{name}", f"must be an integer >= {lo}, got {v!r}",
+                                  f"use e.g. {name}={DiscriminativeForest().get_params()[name]!r}")
+
+        for name, lo in (("n_estimators", 1), ("max_depth", 1), ("min_samples_split", 2), ("n_patches", 1),
+                         ("node_folds", 2), ("grid_size", 1)):
+            pos_int(name, lo)
+        for name in ("C", "tol"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not float(v) > 0:
+                raise ConfigError(f"DiscriminativeForest.{name}", f"must be a positive number, got {v!r}",
+                                  "use e.g. C=1.0, tol=1e-3")
+        v = self.ancestor_weight
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not float(v) >= 0:
+            raise ConfigError("DiscriminativeForest.ancestor_weight", f"must be a number >= 0, got {v!r}",
+                              "use 1.0 (0 switches the ancestor augmentation off)")
+        rs = self.random_state
+        if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (int, np.integer)) or rs < 0):
+            raise ConfigError("DiscriminativeForest.random_state",
+                              f"must be a non-negative integer or None, got {rs!r}", "use e.g. random_state=0")
+
+    def fit(self, X: Any, y: Any) -> DiscriminativeForest:
+        """Grow the forest.
+
+        Args:
+            X: one view's feature maps, (m, C, S, S) or flattened (m, C*S*S) (see module doc).
+            y: (m,) class names.
+
+        Returns:
+            self.
+
+        Raises:
+            DataError: bad shapes or values, fewer labels than maps, one class only, or a class with
+                fewer than 2 trials.
+            ConfigError: invalid hyper-parameters.
+        """
+        self._check_params()
+        where = "DiscriminativeForest.fit"
+        F, _ = as_fmaps(X, int(self.grid_size), where=where)
+        if np.ndim(X) in (1, 3):
+            raise DataError(where, "got the map of a single image", "pass (m, C, S, S) maps of m >= 4 trials")
+        labels = np.asarray(y).astype(str).ravel()
+        m = F.shape[0]
+        if labels.shape[0] != m:
+            raise DataError(where, f"{m} feature maps but {labels.shape[0]} labels", "pass one label per trial")
+        classes, y_idx = np.unique(labels, return_inverse=True)
+        if classes.size < 2:
+            raise DataError(where, f"the training labels hold a single class {classes.tolist()} ({m} trials); "
+                            "a detector needs at least two", "record trials of the other outcome(s) too")
+        counts = np.bincount(y_idx)
+        if counts.min() < 2:
+            few = [str(classes[c]) for c in np.flatnonzero(counts < 2)]
+            raise DataError(where, f"too few samples: class(es) {few} have a single trial; the forest scores "
+                            "its splits on held-out trials and needs at least 2 trials of every class",
+                            "record more trials of that class")
+        S = F.shape[2]
+        need = ((S * (S + 1)) // 2) ** 2 * m * m * 4
+        if need > GRAM_MAX_BYTES:
+            m_max = int(np.sqrt(GRAM_MAX_BYTES / (((S * (S + 1)) // 2) ** 2 * 4)))
+            raise DataError(where, f"{m} trials need {need / 2**30:.1f} GB of shared patch Gram matrices "
+                            f"(the limit is {GRAM_MAX_BYTES / 2**30:.0f} GB, i.e. about {m_max} trials)",
+                            "train the forest on a subset of the trials, or use the SVM detector")
+        ss = np.random.SeedSequence(None if self.random_state is None else int(self.random_state))
+        rngs = [np.random.default_rng(s) for s in ss.spawn(int(self.n_estimators))]
+        # BLAS on one thread: the Gram products then round the same way on every machine load, so a
+        # seed gives the same forest whatever threads the caller allows (and the CV loop runs views
+        # in parallel anyway).
+        with threadpool_limits(limits=1, user_api="blas"):
+            builder = _Builder(self, F, y_idx.astype(np.intp), classes.size)
+            builder.grow(rngs)
+        self.classes_ = classes
+        self.n_channels_ = int(F.shape[1])
+        self.grid_size_ = int(F.shape[2])
+        self.n_features_in_ = int(F.shape[1] * F.shape[2] * F.shape[3])
+        self.channel_scale_ = builder.scale
+        arrays = builder.arrays()
+        self._set_runtime({**self._meta(), **arrays})
+        return self
+
+    def _meta(self) -> dict[str, np.ndarray]:
+        return {"format": np.array(FOREST_ARRAYS_FORMAT), "classes": np.asarray(self.classes_, dtype=str),
+                "n_channels": np.array(int(self.n_channels_)), "grid_size": np.array(int(self.grid_size_))}
+
+    def _set_runtime(self, d: Mapping[str, np.ndarray]) -> None:
+        self.runtime_ = ForestRuntime(d, where="DiscriminativeForest")
+        self._arrays = {key: np.asarray(v).copy() for key, v in d.items() if key in _ARRAY_KEYS}
+        rt = self.runtime_
+        self.n_nodes_ = rt.n_nodes
+        self.n_splits_ = rt.n_splits
+        internal = rt.split >= 0
+        self.depth_ = int(rt.depth[internal].max()) + 1 if internal.any() else 0
+
+    # -- prediction
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "runtime_"):
+            from sklearn.exceptions import NotFittedError
+
+            raise NotFittedError("this DiscriminativeForest is not fitted yet; call fit or from_arrays first")
+
+    def predict_proba(self, X: Any) -> np.ndarray:
+        """Class probabilities (n, k), columns in ``classes_`` order, rows sum to 1."""
+        self._check_fitted()
+        return self.runtime_.predict_proba(X)
+
+    def predict(self, X: Any) -> np.ndarray:
+        """Class names (the most probable class)."""
+        self._check_fitted()
+        return self.runtime_.predict(X)
+
+    def decision_function(self, X: Any) -> np.ndarray:
+        """Two classes: ``p(classes_[1]) - p(classes_[0])`` (n,); more: ``proba - 1/k`` (n, k)."""
+        self._check_fitted()
+        return self.runtime_.decision_function(X)
+
+    def apply(self, X: Any) -> np.ndarray:
+        """Leaf index (into the node arrays) of every image in every tree: (n, n_estimators)."""
+        self._check_fitted()
+        return self.runtime_.apply(X)
+
+    def decision_path(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Nodes and split decisions on every image's paths (:meth:`ForestRuntime.decision_path`)."""
+        self._check_fitted()
+        return self.runtime_.decision_path(X)
+
+    def heatmap(self, X: Any, class_: str | None = None) -> np.ndarray:
+        """The paper's heat map on the cell grid: (S, S) for one image, (n, S, S) for several.
+
+        See :meth:`viewsel_ros.forest_runtime.ForestRuntime.heatmap`; :mod:`viewsel_ros.heatmap`
+        maps it to pixels and draws overlays.
+        """
+        self._check_fitted()
+        return self.runtime_.heatmap(X, class_)
+
+    # -- plain arrays (model bundle)
+    _PARAMS = ("n_estimators", "max_depth", "min_samples_split", "n_patches", "node_folds", "C", "ancestor_weight",
+               "bootstrap", "grid_size", "tol", "random_state")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The fitted forest as plain numpy arrays (``viewsel.forest/1``; no object dtype, no pickle).
+
+        Holds the model arrays of :mod:`viewsel_ros.forest_runtime` plus ``channel_scale`` and the
+        hyper-parameters as ``param_<name>`` scalars (``param_random_state`` = -1 for None).
+        """
+        self._check_fitted()
+        out = {key: v.copy() for key, v in self._arrays.items()}
+        out["channel_scale"] = np.asarray(self.channel_scale_, dtype=np.float64).copy()
+        for name in self._PARAMS:
+            v = getattr(self, name)
+            if name == "random_state":
+                v = -1 if v is None else int(v)
+            elif name == "bootstrap":
+                v = bool(v)
+            elif name in ("C", "ancestor_weight", "tol"):
+                v = float(v)
+            else:
+                v = int(v)
+            out[f"param_{name}"] = np.array(v)
+        return out
+
+    @classmethod
+    def check_arrays(cls, d: Mapping[str, np.ndarray], classes: Sequence[str] | None = None,
+                     n_channels: int | None = None, where: str = "forest") -> None:
+        """Check that ``d`` (from :meth:`to_arrays`) describes a usable forest.
+
+        Raises:
+            BundleError: a key is missing, a shape or value is inconsistent.
+        """
+        keys = _ARRAY_KEYS + ("channel_scale",) + tuple(f"param_{p}" for p in cls._PARAMS)
+        check_forest_arrays(d, classes, n_channels, where, keys=keys)
+
+    @classmethod
+    def from_arrays(cls, d: Mapping[str, np.ndarray]) -> DiscriminativeForest:
+        """Rebuild a predict-capable forest from :meth:`to_arrays` output (no refit).
+
+        Raises:
+            BundleError: the arrays are incomplete or inconsistent.
+        """
+        cls.check_arrays(d)
+        kw: dict[str, Any] = {}
+        for name in cls._PARAMS:
+            v = np.asarray(d[f"param_{name}"]).item()
+            if name == "random_state":
+                v = None if int(v) < 0 else int(v)
+            kw[name] = v
+        est = cls(**kw)
+        est.classes_ = np.asarray(d["classes"], dtype=str).copy()
+        est.n_channels_ = int(np.asarray(d["n_channels"]))
+        est.grid_size_ = int(np.asarray(d["grid_size"]))
+        est.n_features_in_ = est.n_channels_ * est.grid_size_ ** 2
+        est.channel_scale_ = np.asarray(d["channel_scale"], dtype=np.float64).copy()
+        est._set_runtime(d)
+        return est
+
+
+_ARRAY_KEYS = ("format", "classes", "n_channels", "grid_size", "tree_root", "left", "right", "split", "depth",
+               "value", "rect", "coef", "anc_coef", "intercept", "calib_a", "calib_b", "pos_group")
