@@ -122,6 +122,20 @@ def test_forest_is_accurate_and_probabilities_sum_to_one(forest, data) -> None:
     assert forest.apply(Xt).shape == (len(yt), 30)
 
 
+def test_out_of_bag_estimate() -> None:
+    X, y = planted(60, 0)
+    f = DiscriminativeForest(n_estimators=30, oob_score=True, random_state=0).fit(X, y)
+    P = f.oob_decision_function_
+    assert P.shape == (60, 2)
+    np.testing.assert_allclose(P.sum(axis=1), 1.0, atol=1e-12)  # 30 trees: every trial is out of bag somewhere
+    assert f.oob_score_ >= 0.9
+    noise = np.random.default_rng(9).random(X.shape).astype(np.float32)
+    assert DiscriminativeForest(n_estimators=30, oob_score=True, random_state=0).fit(noise, y).oob_score_ <= 0.75
+    assert not hasattr(DiscriminativeForest(n_estimators=2).fit(X, y), "oob_score_")
+    with pytest.raises(ConfigError, match="out-of-bag estimates need bootstrap=True"):
+        DiscriminativeForest(oob_score=True, bootstrap=False).fit(X, y)
+
+
 def test_three_classes() -> None:
     X, y = planted(90, 3, names=("a_fail", "b_ok", "c_slip"))
     Xt, yt = planted(150, 4, names=("a_fail", "b_ok", "c_slip"))

@@ -17,8 +17,8 @@ Patch features: region-averaged backbone activations (chosen)
     integral image). The alternative the issue names, HOG on the pixels of the same rectangles, was
     measured on the same data and splits by ``bench/bench_forest.py`` (``bags/insertion_40``, 20
     views x 40 trials, 10-fold CV; HOG maps with 36 values per 32x32 cell of the same 224x224
-    network input, the same forest): mean accuracy over the views 0.806 with the activations vs
-    0.750 with HOG (best view 0.925 vs 0.950; the SVM on pooled activations: 0.730 / 0.925), and
+    network input, the same forest): mean accuracy over the views 0.805 with the activations vs
+    0.745 with HOG (best view 0.925 vs 0.950; the SVM on pooled activations: 0.730 / 0.925), and
     HOG costs 5.3 ms more per image while the activations cost nothing extra: the verifier has
     the map from the backbone anyway. So the activations are the forest's features.
 
@@ -54,8 +54,9 @@ How a node is trained (all nodes of one depth of all trees at once)
       on the out-of-fold decisions of the chosen patch.
     * Speed (``bench/bench_forest.py``, this 2-core machine): ~7 ms per tree of 36 images
       (25 patches x 3 folds per node, ~3 splits per tree); the 20-view x 40-trial 10-fold
-      evaluation (20 000 trees) takes ~2.5 min. Neither threads nor processes pay on these 2 vCPUs
-      (measured), so the trees are grown serially, vectorised over all nodes of a depth.
+      evaluation (20 000 trees) takes ~2.5 min. Two threads or two processes over views gave
+      1.0x-1.3x resp. 1.0x-1.8x in three runs on these 2 vCPUs, so the trees are grown serially,
+      vectorised over all nodes of a depth (parallelism over views is the caller's choice).
     * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
       samples, when pure, when a class present has fewer than 2 distinct images (no held-out
       scoring possible) or when no candidate has a positive gain.
@@ -252,12 +253,14 @@ class _Builder:
     def grow(self, rngs: list[np.random.Generator]) -> None:
         est = self.est
         open_: list[dict[str, Any]] = []
+        self.inbag = np.zeros((len(rngs), self.m), dtype=bool)
         for t, rng in enumerate(rngs):
             if est.bootstrap:
                 cnt = np.bincount(rng.integers(0, self.m, self.m), minlength=self.m)
             else:
                 cnt = np.ones(self.m, dtype=np.int64)
             idx = np.flatnonzero(cnt)
+            self.inbag[t, idx] = True
             w = cnt[idx].astype(np.float64)
             nid = self.new_node(0, idx, w)
             open_.append({"node": nid, "tree": t, "idx": idx, "w": w, "anc": np.zeros((idx.size, 0))})
@@ -467,6 +470,10 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         ancestor_weight: weight of each standardized ancestor decision value in the node SVMs
             (0 switches the augmentation off).
         bootstrap: grow each tree on a bootstrap sample (False: every tree on all samples).
+        oob_score: also compute the out-of-bag probabilities and accuracy of the training trials
+            (each trial through the ~37 % of trees whose bootstrap sample left it out; ~20 ms for
+            40 trials): an estimate of the forest's accuracy without any extra fit, e.g. to choose
+            a view inside a training part instead of an inner cross-validation.
         grid_size: S of flattened input maps (and the grid every input must have).
         tol: SMO stopping tolerance.
         random_state: seed (int) of everything random; None: fresh entropy (not reproducible).
@@ -475,6 +482,8 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         classes_: sorted class names. n_features_in_: C * S * S. n_channels_: C. grid_size_: S.
         channel_scale_: (C,) channel std used to normalise the maps before the Gram matrices.
         n_nodes_, n_splits_: totals over the trees. depth_: deepest split depth reached + 1.
+        oob_decision_function_: (m, k) out-of-bag class probabilities of the training trials (NaN
+        rows for trials in every tree's sample); oob_score_: their accuracy (with ``oob_score``).
         runtime_: the :class:`~viewsel_ros.forest_runtime.ForestRuntime` on the learned arrays (all
         prediction goes through it, so :meth:`to_arrays` / :meth:`from_arrays` round trips predict
         identically).
@@ -482,7 +491,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
     def __init__(self, n_estimators: int = 100, max_depth: int = 10, min_samples_split: int = 11,
                  n_patches: int = 25, node_folds: int = 3, C: float = 1.0, ancestor_weight: float = 1.0,
-                 bootstrap: bool = True, grid_size: int = 7, tol: float = 1e-3,
+                 bootstrap: bool = True, oob_score: bool = False, grid_size: int = 7, tol: float = 1e-3,
                  random_state: int | None = 0) -> None:
         self.n_estimators = n_estimators
         self.max_depth = max_depth
@@ -492,6 +501,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         self.C = C
         self.ancestor_weight = ancestor_weight
         self.bootstrap = bootstrap
+        self.oob_score = oob_score
         self.grid_size = grid_size
         self.tol = tol
         self.random_state = random_state
@@ -516,6 +526,9 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not float(v) >= 0:
             raise ConfigError("DiscriminativeForest.ancestor_weight", f"must be a number >= 0, got {v!r}",
                               "use 1.0 (0 switches the ancestor augmentation off)")
+        if self.oob_score and not self.bootstrap:
+            raise ConfigError("DiscriminativeForest.oob_score", "out-of-bag estimates need bootstrap=True",
+                              "set bootstrap=True or oob_score=False")
         rs = self.random_state
         if rs is not None and (isinstance(rs, bool) or not isinstance(rs, (int, np.integer)) or rs < 0):
             raise ConfigError("DiscriminativeForest.random_state",
@@ -577,7 +590,21 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         self.channel_scale_ = builder.scale
         arrays = builder.arrays()
         self._set_runtime({**self._meta(), **arrays})
+        if self.oob_score:
+            self._fit_oob(F, y_idx, builder.inbag)
         return self
+
+    def _fit_oob(self, F: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
+        rt = self.runtime_
+        nodes, _ = rt._paths(integral_maps(F))
+        val = rt.value[rt._leaves(nodes)]  # (m, T, k)
+        oob = ~inbag.T  # (m, T)
+        n_oob = oob.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            P = (val * oob[:, :, None]).sum(axis=1) / n_oob[:, None]
+        self.oob_decision_function_ = P
+        have = n_oob > 0
+        self.oob_score_ = float(np.mean(np.argmax(P[have], axis=1) == y_idx[have])) if have.any() else float("nan")
 
     def _meta(self) -> dict[str, np.ndarray]:
         return {"format": np.array(FOREST_ARRAYS_FORMAT), "classes": np.asarray(self.classes_, dtype=str),
@@ -635,7 +662,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
     # -- plain arrays (model bundle)
     _PARAMS = ("n_estimators", "max_depth", "min_samples_split", "n_patches", "node_folds", "C", "ancestor_weight",
-               "bootstrap", "grid_size", "tol", "random_state")
+               "bootstrap", "oob_score", "grid_size", "tol", "random_state")
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The fitted forest as plain numpy arrays (``viewsel.forest/1``; no object dtype, no pickle).
@@ -650,7 +677,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
             v = getattr(self, name)
             if name == "random_state":
                 v = -1 if v is None else int(v)
-            elif name == "bootstrap":
+            elif name in ("bootstrap", "oob_score"):
                 v = bool(v)
             elif name in ("C", "ancestor_weight", "tol"):
                 v = float(v)
