@@ -48,6 +48,7 @@ from sklearn.model_selection import StratifiedKFold
 from .errors import ConfigError, DataError
 from .linear import (
     SVM_ARRAYS_FORMAT,
+    LinearDetectorRuntime,
     check_detector_arrays,
     decisions_to_index,
     linear_decisions,
@@ -790,13 +791,9 @@ class SVMDetector(ClassifierMixin, BaseEstimator):
         det = cls(C=float(np.asarray(d["C"])), calibration=str(np.asarray(d["calibration"])),
                   calibration_folds=int(np.asarray(d["calibration_folds"])),
                   random_state=None if rs < 0 else rs, tol=float(np.asarray(d["tol"])))
-        det.classes_ = np.asarray(d["classes"], dtype=str).copy()
-        det.mean_ = np.asarray(d["mean"], dtype=np.float64).copy()
-        det.scale_ = np.asarray(d["scale"], dtype=np.float64).copy()
-        det.coef_ = np.asarray(d["coef"], dtype=np.float64).copy()
-        det.intercept_ = np.asarray(d["intercept"], dtype=np.float64).copy()
-        det.calib_a_ = np.asarray(d["calib_a"], dtype=np.float64).copy()
-        det.calib_b_ = np.asarray(d["calib_b"], dtype=np.float64).copy()
+        rt = LinearDetectorRuntime.from_arrays(d)  # the fitted arrays, converted as the runtime does
+        for name in ("classes_", "mean_", "scale_", "coef_", "intercept_", "calib_a_", "calib_b_"):
+            setattr(det, name, getattr(rt, name))
         det.calibrated_ = bool(np.asarray(d["calibrated"]))
         det.n_features_in_ = det.coef_.shape[1]
         return det
