@@ -26,3 +26,17 @@ def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"{SHARED} is absent (a fresh clone without ../shared)")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def gl() -> None:
+    """Skip when MuJoCo cannot create an offscreen (EGL) context on this machine."""
+    from viewsel_ros.sim import mujoco_rig as mr
+
+    if mr.mujoco is None:
+        pytest.skip(f"MuJoCo cannot be imported ({mr.MUJOCO_IMPORT_ERROR})")
+    try:
+        m = mr.mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+        mr.mujoco.Renderer(m, 8, 8).close()
+    except Exception as exc:  # noqa: BLE001
+        pytest.skip(f"MuJoCo cannot render offscreen here ({exc}); needs EGL (libegl1) or MUJOCO_GL=osmesa")

@@ -45,15 +45,8 @@ pytestmark = pytest.mark.skipif(mr.mujoco is None, reason=f"MuJoCo cannot be imp
 
 
 @pytest.fixture(scope="module", autouse=True)
-def gl() -> None:
-    """Skip when MuJoCo cannot create an offscreen (EGL) context on this machine."""
-    if mr.mujoco is None:
-        pytest.skip(f"MuJoCo cannot be imported ({mr.MUJOCO_IMPORT_ERROR})")
-    try:
-        m = mr.mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
-        mr.mujoco.Renderer(m, 8, 8).close()
-    except Exception as exc:  # noqa: BLE001
-        pytest.skip(f"MuJoCo cannot render offscreen here ({exc}); needs EGL (libegl1) or MUJOCO_GL=osmesa")
+def _needs_gl(gl) -> None:
+    """Every test here renders (``gl`` in conftest skips where MuJoCo cannot)."""
 
 
 @pytest.fixture(scope="module")
