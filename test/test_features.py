@@ -92,7 +92,8 @@ def test_dims_and_kinds(backbone):
     fx = FeatureExtractor(backbone)
     assert fx.dims == {"pooled": 1280, "pyramid": 17920}
     assert FeatureExtractor(backbone, kinds=("pyramid",)).dims == {"pyramid": 17920}
-    assert FEATURE_KINDS == ("pooled", "pyramid")
+    assert FEATURE_KINDS == ("pooled", "pyramid", "fmap")
+    assert FeatureExtractor(backbone, kinds=("fmap",)).dims == {"fmap": 1280 * 7 * 7}
     with pytest.raises(ConfigError) as err:
         FeatureExtractor(backbone, kinds=("pooled", "gram"))
     assert "gram" in str(err.value) and "pyramid" in str(err.value)
@@ -110,6 +111,16 @@ def test_extract_matches_backbone_outputs(backbone, images, reference):
     np.testing.assert_allclose(out["pyramid"], pyramid_pool(reference["fmap"]), atol=1e-4)
     np.testing.assert_array_equal(out["pyramid"][:, :1280], out["pooled"])
     assert not np.allclose(out["pooled"][0], out["pooled"][1])
+
+
+def test_fmap_kind_is_the_flattened_backbone_map(backbone, images, reference):
+    out = FeatureExtractor(backbone, kinds=("fmap", "pooled")).extract(images)
+    assert out["fmap"].shape == (3, 1280 * 49) and out["fmap"].dtype == np.float32
+    np.testing.assert_allclose(out["fmap"], reference["fmap"].reshape(3, -1), atol=1e-4)
+    np.testing.assert_allclose(out["fmap"].reshape(3, 1280, 49).mean(axis=2), out["pooled"], atol=1e-5)
+    only = FeatureExtractor(backbone, kinds=("fmap",)).extract(images[:1])
+    assert set(only) == {"fmap"}
+    np.testing.assert_array_equal(only["fmap"][0], out["fmap"][0])
 
 
 def test_extract_pooled_only_and_empty(backbone, images):

@@ -8,7 +8,10 @@ A bundle is a directory with two files:
   training summary (trial and class counts, cross-validation figures, a fingerprint of the
   training data), plus the sha256 of ``weights.npz``;
 * ``weights.npz`` — every learned number as a plain array (``allow_pickle=False``): per view the
-  scaler and the SVM weights and calibration.
+  detector (``detector/<view>/...``: the SVM's scaler, weights and calibration, or the
+  discriminative forest's node arrays), the active selector (``active/...``) and, for a model
+  trained on aligned images, each view's alignment (``align/<view>/...``: reference, crop, ECC
+  settings; :class:`viewsel_ros.alignment.ViewAlignment`).
 
 Loading validates every field and refuses a bundle whose schema version, backbone checksum,
 weights checksum or array shapes do not match, naming the field and the fix. Classifying from a
@@ -54,13 +57,16 @@ class Bundle:
         views: the views file the model was trained with (names, topics, poses, rois).
         classes: outcome classes, sorted.
         backbone: {name, sha256, ...} of the CNN the features came from.
-        feature_kind: ``pooled`` or ``pyramid``.
-        detector: {type, params} of the per-view detectors.
-        detectors: {view name: arrays of the fitted detector (see ``detectors.SVMDetector.to_arrays``)}.
+        feature_kind: the detectors' features: ``pooled`` or ``pyramid`` (SVM), ``fmap`` (forest).
+        detector: {type, params} of the per-view detectors (type ``svm`` or ``forest``).
+        detectors: {view name: arrays of the fitted detector (``SVMDetector.to_arrays`` or
+            ``DiscriminativeForest.to_arrays``)}.
         selection: {mode, ranking: [view, ...], scores: {view: accuracy}, best_view, ...}.
         training: summary (trials, class_counts, fingerprint, cv figures).
         active: arrays of the fitted active selector (``ActiveSelector.to_arrays``: the IOV, the
             S_{v,iov} SVMs, fallback thresholds); empty for a static-only bundle.
+        alignments: {view name: ``ViewAlignment.to_arrays()``} for views whose images are aligned
+            before features (empty: no alignment).
         extra_arrays: further named arrays, saved as they are.
     """
 
@@ -73,6 +79,7 @@ class Bundle:
     selection: dict[str, Any]
     training: dict[str, Any] = field(default_factory=dict)
     active: dict[str, np.ndarray] = field(default_factory=dict)
+    alignments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     extra_arrays: dict[str, np.ndarray] = field(default_factory=dict)
     created: str = ""
 
@@ -119,6 +126,9 @@ class Bundle:
                     arrays[f"detector/{view}/{key}"] = np.asarray(value)
             for key, value in self.active.items():
                 arrays[f"active/{key}"] = np.asarray(value)
+            for view, arrs in self.alignments.items():
+                for key, value in arrs.items():
+                    arrays[f"align/{view}/{key}"] = np.asarray(value)
             for key, value in self.extra_arrays.items():
                 arrays[f"extra/{key}"] = np.asarray(value)
             for key, value in arrays.items():
@@ -223,24 +233,44 @@ class Bundle:
         except (ValueError, OSError) as exc:
             raise BundleError(str(wpath), f"cannot be read without pickle ({exc})", "retrain with `viewsel train`") from None
         detectors: dict[str, dict[str, np.ndarray]] = {}
+        alignments: dict[str, dict[str, np.ndarray]] = {}
         active: dict[str, np.ndarray] = {}
         extra: dict[str, np.ndarray] = {}
         for key, value in arrays.items():
             head, _, rest = key.partition("/")
-            if head == "detector":
+            if head in ("detector", "align"):
                 view, _, name = rest.partition("/")
-                detectors.setdefault(view, {})[name] = value
+                (detectors if head == "detector" else alignments).setdefault(view, {})[name] = value
             elif head == "active":
                 active[rest] = value
             elif head == "extra":
                 extra[rest] = value
+        from .forest_runtime import check_forest_arrays
         from .linear import check_detector_arrays
 
+        if (detector["type"] == "forest") != (kind == "fmap"):
+            raise BundleError(f"{where}: features", f"a {detector['type']} detector cannot use {kind!r} features "
+                              "(the forest reads the feature map 'fmap', the SVM a vector kind)",
+                              "retrain with `viewsel train`")
         dim = feature_dims(spec)[kind]
         for view in views.names:
             if view not in detectors:
                 raise BundleError(f"{wpath}: detector/{view}", "is missing", "retrain with `viewsel train`")
-            check_detector_arrays(detectors[view], classes, dim, f"{wpath}: detector/{view}")
+            if detector["type"] == "forest":
+                check_forest_arrays(detectors[view], classes, spec.fmap_channels, f"{wpath}: detector/{view}")
+                grid = int(np.asarray(detectors[view]["grid_size"]))
+                if grid != spec.fmap_size:
+                    raise BundleError(f"{wpath}: detector/{view}", f"the forest expects a {grid}x{grid} map, the "
+                                      f"backbone gives {spec.fmap_size}x{spec.fmap_size}", "retrain with `viewsel train`")
+            else:
+                check_detector_arrays(detectors[view], classes, dim, f"{wpath}: detector/{view}")
+        from .alignment import ViewAlignment
+
+        for view, arrs in alignments.items():
+            if view not in views.names:
+                raise BundleError(f"{wpath}: align/{view}", f"{view!r} is not a view of the model",
+                                  "retrain with `viewsel train`")
+            ViewAlignment.from_arrays(arrs, where=f"{wpath}: align/{view}")
         iov = selection.get("iov")
         if selection["mode"] != "static" and not active:
             raise BundleError(f"{where}: selection.mode", f"is {selection['mode']!r} but {WEIGHTS} holds no active "
@@ -259,7 +289,7 @@ class Bundle:
                                   f"{views.names[int(active['iov'])]!r}", "retrain with `viewsel train`")
         return cls(views=views, classes=tuple(classes), backbone=dict(backbone), feature_kind=kind,
                    detector=dict(detector), detectors=detectors, selection=dict(selection),
-                   training=dict(m.get("training") or {}), active=active, extra_arrays=extra,
+                   training=dict(m.get("training") or {}), active=active, alignments=alignments, extra_arrays=extra,
                    created=str(m.get("created", "")))
 
 
@@ -276,7 +306,7 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-DETECTOR_TYPES = ("svm",)
+DETECTOR_TYPES = ("svm", "forest")
 
 
 # ------------------------------------------------------------------------- runtime
@@ -288,6 +318,8 @@ class Outcome:
     outcome: str
     confidence: float
     probabilities: dict[str, float]
+    #: a problem the verdict should carry (e.g. the live image did not align); "" when none
+    warning: str = ""
 
 
 @dataclass(frozen=True)
@@ -312,6 +344,8 @@ class VerifierModel:
     def __init__(self, bundle: Bundle | str | Path, threads: int = 2) -> None:
         from .backbone import Backbone, get_spec
         from .features import FeatureExtractor
+        from .alignment import ViewAlignment
+        from .forest_runtime import ForestRuntime
         from .linear import ActiveRuntime, LinearDetectorRuntime
 
         self.bundle = bundle if isinstance(bundle, Bundle) else Bundle.load(bundle)
@@ -320,13 +354,15 @@ class VerifierModel:
         self.iov_kind = str(b.selection.get("iov_features", b.feature_kind))
         kinds = tuple(dict.fromkeys([b.feature_kind, self.iov_kind]))
         self.extractor = FeatureExtractor(self.backbone, kinds=kinds)
-        self._detectors = {v: LinearDetectorRuntime.from_arrays(a, where=f"detector/{v}")
-                           for v, a in b.detectors.items()}
+        self.detector_type = str(b.detector["type"])
+        runtime = ForestRuntime if self.detector_type == "forest" else LinearDetectorRuntime
+        self._detectors = {v: runtime.from_arrays(a, where=f"detector/{v}") for v, a in b.detectors.items()}
+        self._align = {v: ViewAlignment.from_arrays(a, where=f"align/{v}") for v, a in b.alignments.items()}
         self._active = ActiveRuntime.from_arrays(b.active) if b.active else None
         self._rois = {v.name: v.roi for v in b.views.views}
         self._names = b.views.names
         self.fusion = self._active.fusion if self._active is not None else "logsum"
-        self._last: tuple[tuple, dict[str, np.ndarray]] | None = None
+        self._last: tuple[tuple, dict[str, np.ndarray], np.ndarray, str] | None = None
 
     @property
     def mode(self) -> str:
@@ -371,11 +407,16 @@ class VerifierModel:
         """The view's pose in the bundle's frame (None when unknown)."""
         return self.bundle.views.view(view).pose
 
-    def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
-        """The (D,) feature vector of ``image`` as seen by ``view`` (its roi applied).
+    @property
+    def has_heatmaps(self) -> bool:
+        """True when the detectors can explain themselves with heat maps (the forest)."""
+        return self.detector_type == "forest"
 
-        The last image's features are kept, so the IOV image that also turns out to be the OCV
-        (or is ranked and then classified) goes through the CNN once."""
+    def _prepared(self, view: str, image: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, str]:
+        """Features, the pixels they came from (aligned, roi-cropped) and an alignment warning.
+
+        The last image's results are kept, so the IOV image that also turns out to be the OCV
+        (or is ranked and then classified, or explained by a heat map) goes through the CNN once."""
         if view not in self._rois:
             raise BundleError("view", f"{view!r} is not a view of this model", f"one of {self.views}")
         import zlib
@@ -383,25 +424,79 @@ class VerifierModel:
         # same view, same array object, same sampled pixels (an array refilled in place differs)
         key = (view, id(image), image.shape, zlib.crc32(np.ascontiguousarray(image[::7, ::7]).data))
         if self._last is not None and self._last[0] == key:
-            out = self._last[1]
-        else:
-            out = self.extractor.extract([image], rois=[self._rois[view]])
-            self._last = (key, out)
-        return out[kind or self.bundle.feature_kind][0]
+            return self._last[1], self._last[2], self._last[3]
+        warning = ""
+        seen = image
+        if view in self._align:
+            al = self._align[view].align(image)
+            seen = al.image
+            if not al.ok:
+                warning = f"{view}: the image was not aligned to the training reference ({al.reason})"
+        roi = self._rois[view]
+        out = self.extractor.extract([seen], rois=[roi])
+        if roi is not None:
+            x, y, w, h = roi
+            seen = seen[y:y + h, x:x + w]
+        self._last = (key, out, seen, warning)
+        return out, seen, warning
+
+    def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
+        """The (D,) feature vector of ``image`` as seen by ``view`` (aligned when the model
+        aligns that view, then its roi applied)."""
+        return self._prepared(view, image)[0][kind or self.bundle.feature_kind][0]
 
     def classify(self, view: str, image: np.ndarray) -> Outcome:
-        """Judge the outcome from ``view``'s image: the SVM's decision (what cross-validation
-        scored) and the calibrated probability of that class as its confidence."""
-        x = self.features(view, image)[None]
+        """Judge the outcome from ``view``'s image: the detector's decision (what cross-validation
+        scored) and the calibrated probability of that class as its confidence (the forest: the
+        most probable class and its probability, the mean of its trees' leaves)."""
+        feats, _, warning = self._prepared(view, image)
+        x = feats[self.bundle.feature_kind]
         det = self._detectors[view]
-        dec = det.decision_function(x)
-        from .linear import decisions_to_index
-
-        k = int(decisions_to_index(dec)[0])
         proba = det.predict_proba(x)[0]
+        if self.detector_type == "forest":
+            k = int(np.argmax(proba))
+        else:
+            from .linear import decisions_to_index
+
+            k = int(decisions_to_index(det.decision_function(x))[0])
         classes = [str(c) for c in det.classes_]
         return Outcome(view=view, outcome=classes[k], confidence=float(proba[k]),
-                       probabilities={c: float(p) for c, p in zip(classes, proba)})
+                       probabilities={c: float(p) for c, p in zip(classes, proba)}, warning=warning)
+
+    def heatmap(self, view: str, image: np.ndarray, class_: str | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                                                        tuple[int, int, int, int]]:
+        """The forest's heat map of ``image`` from ``view`` (paper Fig. 4).
+
+        Args:
+            view: a view of the model.
+            image: its uint8 RGB image.
+            class_: the class whose probability weighs the patches (None: the predicted class).
+
+        Returns:
+            ``(cells, seen, box)``: the (S, S) cell weights, the RGB pixels the detector saw (the
+            image aligned and cut to the view's roi, as trained) and the ``(x, y, w, h)`` box of
+            ``seen`` the cells cover (the backbone's centre square); draw it with
+            ``heatmap.overlay(seen, cells, box=box)``.
+
+        Raises:
+            BundleError: the model's detector is not the forest, or an unknown view.
+        """
+        if not self.has_heatmaps:
+            raise BundleError("heat map", f"the model's {self.detector_type} detector has no heat maps",
+                              "train with `viewsel train --detector forest`")
+        from .heatmap import backbone_box
+
+        feats, seen, _ = self._prepared(view, image)
+        cells = self._detectors[view].heatmap(feats[self.bundle.feature_kind][0], class_)
+        return cells, seen, backbone_box(self.backbone, seen.shape[0], seen.shape[1])
+
+    def heatmap_overlay(self, view: str, image: np.ndarray, class_: str | None = None, **kw: Any) -> np.ndarray:
+        """:meth:`heatmap` drawn over the pixels the detector saw: (h, w, 3) uint8 RGB.
+        ``kw`` goes to :func:`viewsel_ros.heatmap.overlay` (alpha, colormap, vmax, interpolation)."""
+        from .heatmap import overlay
+
+        cells, seen, box = self.heatmap(view, image, class_)
+        return overlay(seen, cells, box=box, **kw)
 
     def rank_views(self, iov_image: np.ndarray | None = None) -> list[RankedView]:
         """Views best first: by the active selector's scores on the IOV image when given (and the
@@ -426,4 +521,5 @@ class VerifierModel:
         p = fuse_probas(probas, fusion=self.fusion)
         k = int(np.argmax(p))
         return Outcome(view="+".join(o.view for o in outcomes), outcome=classes[k], confidence=float(p[k]),
-                       probabilities={c: float(v) for c, v in zip(classes, p)})
+                       probabilities={c: float(v) for c, v in zip(classes, p)},
+                       warning="; ".join(o.warning for o in outcomes if o.warning))

@@ -18,7 +18,13 @@ interest first) into float32 feature vectors of one or more kinds:
     regions, and the detectors standardise features anyway. ``pyramid_l2=True`` scales each level
     block to unit L2 norm instead; which is better for failure detection is to be measured.
 
-Both kinds are computed in numpy from ``fmap`` (one (C, 49) x (49, 14) product per image), so
+``fmap`` (62720-d = 1280 x 7 x 7)
+    The map itself, flattened in C order (channel, row, column): the input of the
+    discriminative random forest (:mod:`viewsel_ros.forest`), which pools its own random patches
+    of it. 245 kB per image as float32: 20 views x 40 trials hold ~200 MB, 20 x 1000 ~5 GB, so
+    load it only for the forest.
+
+The vector kinds are computed in numpy from ``fmap`` (one (C, 49) x (49, 14) product per image), so
 ``pooled`` agrees with the network's own ``pooled`` output to float rounding (~1e-6).
 
 Cache
@@ -55,7 +61,7 @@ from viewsel_ros.backbone import Backbone
 from viewsel_ros.errors import ConfigError, ContractError, ImageError
 
 #: The feature kinds a :class:`FeatureExtractor` can produce.
-FEATURE_KINDS = ("pooled", "pyramid")
+FEATURE_KINDS = ("pooled", "pyramid", "fmap")
 #: Grid sizes of the pyramid levels.
 PYRAMID_LEVELS = (1, 2, 3)
 #: Bump when preprocessing or the cached content changes, to invalidate old cache entries.
@@ -191,7 +197,8 @@ def _check_roi(roi: object, image: np.ndarray, where: str) -> Roi | None:
 def feature_dims(spec) -> dict[str, int]:
     """Feature length per kind for a backbone spec, e.g. ``{"pooled": 1280, "pyramid": 17920}``."""
     cells = sum(k * k for k in PYRAMID_LEVELS)
-    return {"pooled": spec.fmap_channels, "pyramid": spec.fmap_channels * cells}
+    return {"pooled": spec.fmap_channels, "pyramid": spec.fmap_channels * cells,
+            "fmap": spec.fmap_channels * spec.fmap_size * spec.fmap_size}
 
 
 class FeatureExtractor:
@@ -454,6 +461,10 @@ class FeatureExtractor:
         """Write the features of one (C, S, S) map into row ``row`` of the ``dest`` arrays."""
         c = self._channels
         flat = np.ascontiguousarray(fmap).reshape(c, -1)
+        if "fmap" in dest:
+            dest["fmap"][row] = flat.reshape(-1)
+            if len(dest) == 1:
+                return
         cells = np.empty((c, self._pool.shape[1]), dtype=np.float32)  # (C, n_cells)
         for start in range(0, c, self._chunk):
             np.matmul(flat[start:start + self._chunk], self._pool, out=cells[start:start + self._chunk])
