@@ -501,8 +501,10 @@ def test_evaluate_active_errors() -> None:
         evaluate_active(X, y, V5, folds=5, repeats=1, generic_views=["cam9"])
     with pytest.raises(ConfigError, match=r"fallback budgets must be integers in 1..5, got 6"):
         evaluate_active(X, y, V5, folds=5, repeats=1, budgets=[2, 6])
-    with pytest.raises(ConfigError, match="supports the 'svm' detector only"):
-        evaluate_active(X, y, V5, folds=5, repeats=1, detector="forest")
+    with pytest.raises(ConfigError, match="supports the 'svm' and 'forest' detectors, got 'tree'"):
+        evaluate_active(X, y, V5, folds=5, repeats=1, detector="tree")
+    with pytest.raises(ConfigError, match=r"unknown forest parameter\(s\) \['kernel'\]"):
+        evaluate_active(X, y, V5, folds=5, repeats=1, detector="forest", params={"kernel": "rbf"})
     with pytest.raises(ConfigError, match="invalid ActiveSelector parameters"):
         evaluate_active(X, y, V5, folds=5, repeats=1, selector_params={"gamma": 2})
     with pytest.raises(ConfigError, match="unknown SVM parameter"):

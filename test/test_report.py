@@ -325,3 +325,211 @@ def test_write_html_atomic_and_overwrites(tmp_path, report, rig_views, examples)
     assert out.read_text(encoding="utf-8") == text and len(list(tmp_path.iterdir())) == 1
     with pytest.raises(ConfigError, match="does not exist"):
         write_html(tmp_path / "nope" / "r.html", report, rig_views)
+
+
+# --------------------------------------------------------------------------- the forest's heat-map gallery
+HOT, COLD = (1, 5), (5, 1)  # (row, col) of the hot cell and of a cold one
+ORIG = (640, 480)  # the "original" image size: the fixture's 320x240 examples are half-size copies
+BOX = [110, 30, 420, 420]  # the backbone's centre square of a 640x480 image
+
+
+def heatmaps_entry(names: list[str], wrong: set[tuple[str, int]] = frozenset()) -> dict:
+    """A well-formed report["heatmaps"]: per view 3 trials, each map cold (0.05) but for a hot cell (0.8)."""
+    cells = np.full((7, 7), 0.05)
+    cells[HOT] = 0.8
+    views = {}
+    for v in names:
+        ents = []
+        for i, label in enumerate(("success", "failure", "success")):
+            other = "failure" if label == "success" else "success"
+            ents.append({"trial": f"bag/trial_{i:04d}", "label": label,
+                         "predicted": other if (v, i) in wrong else label, "confidence": 0.5 + 0.1 * i,
+                         "cells": cells.tolist(), "box": list(BOX), "image_size": list(ORIG)})
+        views[v] = ents
+    return {"detector": "forest", "grid_size": 7, "vmax": 1.0,
+            "note": "Maps are out-of-fold: each comes from a forest of the first repeat that did not train on that "
+                    "trial.", "views": views}
+
+
+def gallery(page: str) -> str:
+    assert page.count('<section id="heatmaps">') == 1
+    return page.split('<section id="heatmaps">')[1].split("</section>")[0]
+
+
+def decode(uri_b64: str) -> np.ndarray:
+    bgr = cv2.imdecode(np.frombuffer(base64.b64decode(uri_b64), np.uint8), cv2.IMREAD_COLOR)
+    assert bgr is not None
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def cell_centre(cell: tuple[int, int], tw: int, th: int) -> tuple[int, int]:
+    """Pixel (x, y) of a cell's centre in a tw x th thumbnail, from the box scaled as the brief says."""
+    sx, sy = tw / ORIG[0], th / ORIG[1]
+    x, y, w, h = BOX
+    return round((x + (cell[1] + 0.5) * w / 7) * sx), round((y + (cell[0] + 0.5) * h / 7) * sy)
+
+
+def test_heatmap_gallery(report, rig_views, examples):
+    names = list(report["views"])
+    order = names[::-1]  # the forest's ranking, not the svm's: the gallery must keep the entry's order
+    wrong = {(order[0], 1), (order[2], 0), (order[2], 2)}
+    rep = copy.deepcopy(report)
+    rep["heatmaps"] = heatmaps_entry(order, wrong)
+    rep["heatmaps"]["views"] = {v: rep["heatmaps"]["views"][v] for v in order}
+    page = render_html(rep, rig_views, examples)
+    c = check(page)
+    assert set(re.findall(r"url\(([^)]*)\)", page)) <= {"#vs-hatch", "#vs-grad", "#vs-heat"}
+    assert all(r.startswith("data:image/png;base64,") for r in c.refs)
+    sec = gallery(page)
+    assert "<h2>Where the forest looks</h2>" in sec and "hm-bad" not in sec
+    assert 'aria-label="heat map colour scale"' in sec and "0 → 1" in sec
+    assert "nearest-neighbour" in sec and "did not train on that trial" in sec
+    # one row per view, in the entry's order; one image per example trial (3 of the fixture's 4)
+    rows = re.findall(r'<div class="hmrow[^"]*"><div class="h"><b>([^<]+)</b>', sec)
+    assert rows == order
+    imgs = re.findall(r'<img alt="([^"]+)" width="(\d+)" height="(\d+)" src="data:image/png;base64,([^"]+)"', sec)
+    assert len(imgs) == sec.count("<img") == 3 * len(names)
+    figs = sec.split('<figure class="hm')[1:]
+    assert len(figs) == len(imgs)
+    for k, ((alt, w, h, b64), fig) in enumerate(zip(imgs, figs)):
+        v, i = order[k // 3], k % 3
+        assert alt == f"{v}, trial bag/trial_{i:04d}: forest heat map"
+        got = decode(b64)
+        plain = examples[v][i]
+        thumb = cv2.resize(plain, (160, 120), interpolation=cv2.INTER_AREA)  # what the examples section embeds
+        assert got.shape == thumb.shape == (int(h), int(w), 3) == (120, 160, 3)
+        # the colour: estimated from overlay = 0.5 * thumbnail + 0.5 * colour
+        colour = 2.0 * got.astype(float) - thumb.astype(float)
+
+        def rgb_at(cell):
+            x, y = cell_centre(cell, 160, 120)
+            return np.median(colour[y - 2:y + 3, x - 2:x + 3].reshape(-1, 3), axis=0)
+
+        hot, cold = rgb_at(HOT), rgb_at(COLD)
+        assert hot[0] > hot[2] + 100, hot  # red-ish (jet, 0.8 of vmax)
+        assert cold[2] > cold[0] + 100, cold  # blue-ish (jet, 0.05 of vmax)
+        # outside the box (left of x = 640 / 4 * 110 / 640 = 27.5) the thumbnail is left alone
+        assert np.array_equal(got[:, :26], thumb[:, :26])
+        # the wrong-verdict mark exactly where predicted != label
+        is_wrong = (v, i) in wrong
+        assert fig.startswith(" hm-wrong\"" if is_wrong else "\"")
+        assert fig.count('<span class="wrong"') == int(is_wrong)
+        assert (f'forest: <b>{"failure" if (i == 1) != is_wrong else "success"}</b>') in fig
+        assert f"{0.5 + 0.1 * i:.2f}" in fig and f"bag/trial_{i:04d}" in fig
+    assert sec.count('<span class="wrong"') == len(wrong)
+    assert sec.count('<span class="right"') == len(imgs) - len(wrong)
+    # the legend's end is the entry's vmax, and the maps follow it (a larger vmax makes the hot cell colder)
+    rep["heatmaps"]["vmax"] = 8.0
+    sec8 = gallery(render_html(rep, rig_views, examples))
+    assert "0 → 8" in sec8
+    b64 = re.search(r'src="data:image/png;base64,([^"]+)"', sec8).group(1)
+    thumb = cv2.resize(examples[order[0]][0], (160, 120), interpolation=cv2.INTER_AREA).astype(float)
+    x, y = cell_centre(HOT, 160, 120)
+    hot8 = np.median((2.0 * decode(b64).astype(float) - thumb)[y - 2:y + 3, x - 2:x + 3].reshape(-1, 3), axis=0)
+    assert hot8[2] > hot8[0], hot8  # 0.8 of 8: blue end of jet
+
+
+def test_heatmap_gallery_absent_or_explained(report, rig_views, examples):
+    names = list(report["views"])
+    page = render_html(report, rig_views, examples)
+    assert 'id="heatmaps"' not in page and "Where the forest looks" not in page
+    rep = copy.deepcopy(report)
+    rep["heatmaps"] = heatmaps_entry(names)
+    for ex in (None, {}):
+        sec = gallery(render_html(rep, rig_views, ex))
+        assert "No example images were given" in sec and "<img" not in sec
+    # examples for some views only: the others say why, and the page still renders
+    sec = gallery(render_html(rep, rig_views, {names[0]: examples[names[0]]}))
+    assert sec.count("<img") == 3
+    assert sec.count("no example images of this view were given") == len(names) - 1
+    for bad in ([], {"views": {}}, {"views": [1, 2]}):
+        rep["heatmaps"] = bad
+        sec = gallery(render_html(rep, rig_views, examples))
+        assert "names no views with maps" in sec and "<img" not in sec
+
+
+def test_heatmap_gallery_bad_entries_are_skipped_with_a_note(report, rig_views, examples):
+    names = list(report["views"])
+    rep = copy.deepcopy(report)
+    hm = heatmaps_entry(names)
+    v0, v1, v2, v3 = names
+    hm["views"][v0][0]["cells"] = np.zeros((6, 6)).tolist()
+    hm["views"][v0][1]["cells"] = [[1.0, 2.0], [3.0]]  # ragged
+    hm["views"][v1][0]["box"] = [600, 30, 420, 420]  # outside the 640x480 image
+    hm["views"][v1][1]["image_size"] = [640]
+    hm["views"][v1][2]["cells"] = (-np.ones((7, 7))).tolist()
+    hm["views"][v2] = "not a list"
+    hm["views"][v3][0]["image_size"] = [640, 600]  # not the shape of the example image
+    hm["views"][v3][1] = None
+    del hm["vmax"]
+    rep["heatmaps"] = hm
+    page = render_html(rep, rig_views, examples)
+    check(page)
+    sec = gallery(page)
+    for s in ("trial 1: map skipped, its cells have shape 6×6, expected 7×7",
+              "trial 2: map skipped, its cells are not a numeric grid",
+              "trial 1: map skipped, box [600.0, 30.0, 420.0, 420.0] is not inside the 640×480 image",
+              "trial 2: map skipped, image_size must be [W, H] in pixels, got [640]",
+              "trial 3: map skipped, its cells contain negative weights",
+              "no maps: its entry is a str, not a list of trials",
+              "heat map not drawn: the example image (160×120) is not a scaled copy of the 640×600 image",
+              "trial 2: map skipped, the entry is a NoneType, not a mapping",
+              "no usable top of the colour scale", "8 of the maps could not be drawn"):
+        assert s in sec, s
+    # drawn: v0's third, v3's first (as a plain thumbnail) and third
+    assert sec.count("<img") == 3 and sec.count(": forest heat map") == 2
+    assert sec.count("example image (no heat map)") == 1
+
+
+def test_heatmap_gallery_shows_the_best_views_only(report, rig_views, examples, monkeypatch):
+    import viewsel_ros.report as rp
+
+    monkeypatch.setattr(rp, "HEATMAP_MAX_VIEWS", 2)
+    names = list(report["views"])
+    rep = copy.deepcopy(report)
+    rep["heatmaps"] = heatmaps_entry(names)
+    sec = gallery(render_html(rep, rig_views, examples))
+    assert "the best 2 of the 4 views with maps are shown" in sec
+    assert re.findall(r'<div class="hmrow[^"]*"><div class="h"><b>([^<]+)</b>', sec) == names[:2]
+    assert sec.count("<img") == 6
+    monkeypatch.setattr(rp, "HEATMAP_MAX_VIEWS", 8)
+    assert "views with maps are shown" not in gallery(render_html(rep, rig_views, examples))
+
+
+def test_svm_and_forest_detectors_with_active_sections(report, rig_views, examples):
+    names = list(report["views"])
+    rep = copy.deepcopy(report)
+    rep["detectors"] = {"svm": rep["detectors"]["svm"], "forest": rep["detectors"]["logreg"]}
+    act = active_section(names)
+    forest_act = copy.deepcopy(act["svm"])
+    forest_act.update(accuracy=0.8375, iov=names[2], fallback={"1": 0.8375, "2": 0.875})
+    rep["active"] = {"svm": act["svm"], "forest": forest_act}
+    rep["heatmaps"] = heatmaps_entry(names)
+    page = render_html(rep, rig_views, examples)
+    text = "".join(check(page).text)
+    for name in ("svm", "forest"):
+        assert f"per-view accuracy, {name}" in page and f"method comparison, {name}" in page
+        assert f'aria-label="fallback curve, {name}"' in page
+    assert "Detector: forest (fine-grained discriminative forest)" in text
+    assert "Other detectors: forest" in text and "83.8 %" in text
+    assert '<option value="forest">forest</option>' in page
+    # the gallery's row headers give the forest's accuracy of that view, not the svm's
+    sec = gallery(page)
+    acc = report["detectors"]["logreg"]["per_view"][names[0]]["accuracy"]
+    assert re.search(rf'<b>{names[0]}</b><span class="acc"><span class="sw"[^>]*></span>'
+                     rf'<span class="num">{100 * acc:.1f} %</span>', sec)
+
+
+def test_heatmap_gallery_grey_and_tiny_examples(report, rig_views, examples):
+    names = list(report["views"])
+    rep = copy.deepcopy(report)
+    rep["heatmaps"] = heatmaps_entry(names[:2])
+    grey = [cv2.cvtColor(im, cv2.COLOR_RGB2GRAY) for im in examples[names[0]][:3]]
+    tiny = [np.zeros((3, 4, 3), np.uint8)] * 3  # smaller than the 7x7 grid
+    sec = gallery(render_html(rep, rig_views, {names[0]: grey, names[1]: tiny}))
+    b64 = re.findall(r'src="data:image/png;base64,([^"]+)"', sec)
+    assert len(b64) == 6
+    got = decode(b64[0])
+    x, y = cell_centre(HOT, 160, 120)
+    assert got.shape == (120, 160, 3) and int(got[y, x, 0]) > int(got[y, x, 2]) + 40  # coloured over grey
+    assert sec.count("heat map not drawn: the map does not fit the 4×3 example image") == 3

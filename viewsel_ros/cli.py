@@ -1,6 +1,6 @@
 """The ``viewsel`` command: argument parsing and progress display only; every verb calls the core.
 
-Verbs: ``inspect``, ``train``, ``evaluate``, ``simulate``, ``node``, ``demo``. Exit status 0 on success, 2 with a
+Verbs: ``inspect``, ``train``, ``evaluate``, ``heatmap``, ``simulate``, ``node``, ``demo``. Exit status 0 on success, 2 with a
 one-line error (where, problem, fix) on bad input, 130 on Ctrl-C.
 """
 
@@ -75,6 +75,13 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-views", type=int, default=3,
                    help="largest fallback budget (images classified per verification) the mode choice may pick "
                         "(default 3; every budget is still evaluated and reported)")
+    p.add_argument("--trees", type=int, default=None, metavar="N",
+                   help="trees of the discriminative forest (default 100, the paper's; fewer for a quick look)")
+    p.add_argument("--align", choices=("translation", "euclidean"), default=None,
+                   help="register each view's images to a reference (ECC) and crop them to the common area "
+                        "before features; stored in the bundle, applied to live images (default: off)")
+    p.add_argument("--align-trials", type=int, default=60, metavar="N",
+                   help="trials the alignment reference and crop are chosen from (default 60)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -94,7 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR", help="bundle directory to write")
     p.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
     p.add_argument("--features", default="pooled", help="feature kind: pooled or pyramid (default pooled)")
-    p.add_argument("--detector", default="svm", help="per-view detector (default svm)")
+    p.add_argument("--detector", default="svm",
+                   help="per-view detector: svm (linear SVM on pooled CNN features) or forest (discriminative "
+                        "random forest on the CNN's feature map; heat maps) (default svm)")
     p.add_argument("--report", metavar="FILE.json", help="also write the CV report")
 
     p = sub.add_parser("evaluate", help="cross-validate every view and the selection procedure")
@@ -102,8 +111,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", required=True, metavar="FILE.json", help="where to write the JSON report")
     p.add_argument("--features", default="pooled",
                    help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
-    p.add_argument("--detector", default="svm", help="per-view detector(s), comma list (default svm)")
+    p.add_argument("--detector", default="svm",
+                   help="svm, forest, all, or a comma list, scored on the same splits (default svm)")
     p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
+
+    p = sub.add_parser("heatmap", help="PNG heat maps of a forest bundle's detectors over recorded trials, per view",
+                       description="For every trial and view: the discriminative forest's heat map over the pixels "
+                                   "its detector saw, DIR/<view>/<trial>.png (one colour scale per view), "
+                                   "DIR/heatmaps.json and a gallery DIR/index.html.")
+    p.add_argument("bundle", metavar="BUNDLE", help="model bundle directory (trained with --detector forest)")
+    p.add_argument("bags", nargs="+", metavar="BAG", help="recordings to draw (read with the bundle's views)")
+    p.add_argument("--out", required=True, metavar="DIR", help="directory to write (new, or an earlier heat-map DIR)")
+    p.add_argument("--views", metavar="V1,V2", help="comma list of view names (default every view, best first)")
+    p.add_argument("--limit", type=int, metavar="N", help="draw only the first N trials")
+    p.add_argument("--class", dest="class_", metavar="NAME",
+                   help="class whose probability weighs the patches (default each image's predicted class)")
+    p.add_argument("--labels", metavar="CSV", help="sidecar CSV 'trial,label' overriding the outcome topic")
+    p.add_argument("--strict", action="store_true", help="a trial with a missing view or label is an error")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
 
     p = sub.add_parser("simulate", help="generate a training bag from the MuJoCo simulated rig")
     from .sim.generate import add_arguments
@@ -142,7 +167,8 @@ def _load(args: argparse.Namespace, kinds: list[str]):
     try:
         loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
                                           backbone=args.backbone, kinds=kinds, cache_dir=cache,
-                                          threads=args.threads), progress=bar)
+                                          threads=args.threads, align=args.align, align_trials=args.align_trials),
+                              progress=bar)
     finally:
         bar.close()
     for w in loaded.warnings:
@@ -153,6 +179,26 @@ def _load(args: argparse.Namespace, kinds: list[str]):
     print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
           f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN)", file=sys.stderr)
     return loaded
+
+
+def _forest_params(args: argparse.Namespace) -> dict | None:
+    if args.trees is None:
+        return None
+    if args.trees < 1:
+        raise ConfigError("--trees", f"must be >= 1, got {args.trees}", "use --trees 100 (the paper's forest)")
+    return {"n_estimators": int(args.trees)}
+
+
+def _alignment_lines(loaded) -> None:
+    """Say what alignment did, per view, with every image that failed (never hidden)."""
+    for view, a in (loaded.alignment or {}).get("views", {}).items():
+        x, y, w, h = a["crop"]
+        print(f"alignment {view}: {a['aligned']} images aligned to trial {a['reference_trial']}, common area "
+              f"{w}x{h} at ({x}, {y}); {len(a['failed'])} failed", file=sys.stderr)
+        for f in a["failed"][:5]:
+            print(f"  {f['trial']}: {f['reason']}", file=sys.stderr)
+        if len(a["failed"]) > 5:
+            print(f"  ... {len(a['failed']) - 5} more (all listed in the report's alignment entry)", file=sys.stderr)
 
 
 def _write_json(path: str | Path, obj: dict) -> None:
@@ -169,7 +215,8 @@ def summarize_report(report: dict) -> str:
     reps = report["protocol"]["repeats"]
     folds = report["protocol"]["folds"]
     for det, r in report["detectors"].items():
-        lines.append(f"[{det}, {report.get('features', '')} features; {reps}×{folds}-fold CV on the same paired splits]")
+        kind = report.get("detector_features", {}).get(det, report.get("features", ""))
+        lines.append(f"[{det}, {kind} features; {reps}×{folds}-fold CV on the same paired splits]")
         ranked = sorted(r["per_view"].items(), key=lambda kv: -kv[1]["accuracy"])
         for v, s in ranked[:5]:
             lines.append(f"  {v:<24} {100 * s['accuracy']:5.1f} % ± {100 * s['std']:.1f}")
@@ -209,15 +256,17 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .training import evaluate
+    from .training import detector_names, evaluate, kinds_for
 
+    detectors = detector_names(args.detector)
     kinds = _kinds(args.features)
-    detectors = [d.strip() for d in args.detector.split(",") if d.strip()]
-    loaded = _load(args, kinds)
+    loaded = _load(args, list(kinds_for(detectors, kinds)))
+    _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
         report = evaluate(loaded, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
-                          kinds=kinds, active=not args.static_only, max_views=args.max_views, progress=bar)
+                          kinds=kinds, active=not args.static_only, max_views=args.max_views,
+                          forest_params=_forest_params(args), progress=bar)
     finally:
         bar.close()
     _write_json(args.report, report)
@@ -231,23 +280,65 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .training import train
+    from .training import detector_names, kinds_for, train
 
     kinds = _kinds(args.features)
     if len(kinds) != 1:
         raise ConfigError("--features", "train takes one feature kind", "pass --features pooled or --features pyramid")
-    loaded = _load(args, kinds)
+    detectors = detector_names(args.detector)
+    if len(detectors) != 1:
+        raise ConfigError("--detector", f"train fits one detector, got {detectors}",
+                          "pass --detector svm or --detector forest (evaluate compares several)")
+    loaded = _load(args, list(kinds_for(detectors, kinds)))
+    _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
         path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
-                             detector=args.detector, force=args.force, active=not args.static_only,
-                             max_views=args.max_views, progress=bar)
+                             detector=detectors[0], force=args.force, active=not args.static_only,
+                             max_views=args.max_views, forest_params=_forest_params(args), progress=bar)
     finally:
         bar.close()
     if args.report:
         _write_json(args.report, report)
     print(summarize_report(report))
     print(f"bundle written to {path}")
+    return 0
+
+
+def cmd_heatmap(args: argparse.Namespace) -> int:
+    from .bags import TrialReader
+    from .bundle import Bundle, VerifierModel
+    from .contract import load_labels_csv
+    from .errors import BundleError
+    from .heatmap import check_heatmap_limit, check_heatmap_out, heatmap_views, write_heatmaps
+
+    check_heatmap_limit(args.limit)
+    out = check_heatmap_out(args.out)
+    bundle = Bundle.load(args.bundle)
+    if bundle.detector.get("type") != "forest":
+        raise BundleError(str(args.bundle), f"is a {bundle.detector.get('type')} bundle and has no heat maps",
+                          "train with --detector forest")
+    model = VerifierModel(bundle, threads=args.threads)
+    views = heatmap_views(model, args.views.split(",") if args.views is not None else None, args.class_)
+    labels = load_labels_csv(args.labels) if args.labels else None
+    reader = TrialReader(args.bags, bundle.views, labels=labels, strict=args.strict)
+    total = reader.expected_trials if args.limit is None else min(args.limit, reader.expected_trials)
+    bar = ProgressBar("heat maps")
+    try:
+        summary = write_heatmaps(model, reader, out, views=views, limit=args.limit, class_=args.class_,
+                                 bundle_path=args.bundle, source=", ".join(str(b) for b in args.bags),
+                                 total=total, progress=bar)
+    finally:
+        bar.close()
+    for w in reader.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for trial, reason in reader.dropped:
+        print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
+    for v in summary.views:
+        print(f"  {v:<24} forest right on {summary.correct[v]}/{summary.trials} of these trials   "
+              f"colour scale 0 .. {summary.vmax[v]:.3g}")
+    print(f"{summary.images} heat maps ({summary.trials} trials × {len(summary.views)} views) written to "
+          f"{summary.out_dir}: open {summary.index_path} ({summary.seconds:.1f} s)")
     return 0
 
 
@@ -276,6 +367,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"simulate": cmd_simulate, "node": cmd_node, "inspect": cmd_inspect, "train": cmd_train, "evaluate": cmd_evaluate, "demo": cmd_demo}
+COMMANDS["heatmap"] = cmd_heatmap
 
 
 def main(argv: Sequence[str] | None = None) -> int:

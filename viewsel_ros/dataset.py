@@ -38,6 +38,8 @@ class Dataset:
             include the backbone checksum and roi), in trial order.
         sources: (m,) the bag each trial came from.
         examples: {view: [small RGB thumbnails]} of the first few trials, for reports.
+        image_sizes: {view: (width, height)} of the images the features came from (before the
+            roi crop; after alignment when the images were aligned), from the first trial.
     """
 
     views: tuple[str, ...]
@@ -47,6 +49,7 @@ class Dataset:
     fingerprint: str
     sources: np.ndarray
     examples: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    image_sizes: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -122,6 +125,7 @@ def _build(trials: Iterable[Trial], config: ViewsConfig, extractor, kinds: Seque
     sources: list[str] = []
     chunks: dict[str, list[np.ndarray]] = {}
     examples: dict[str, list[np.ndarray]] = {n: [] for n in names}
+    sizes: dict[str, tuple[int, int]] = {}
     digest = hashlib.sha256()
     for i, trial in enumerate(trials):
         images = [trial.images[n] for n in names]
@@ -135,6 +139,7 @@ def _build(trials: Iterable[Trial], config: ViewsConfig, extractor, kinds: Seque
         if len(ids) < EXAMPLES_PER_VIEW:
             for n, img in zip(names, images):
                 examples[n].append(_thumbnail(img))
+                sizes.setdefault(n, (int(img.shape[1]), int(img.shape[0])))
         ids.append(trial.trial_id)
         labels.append(str(trial.label))
         sources.append(trial.source)
@@ -146,4 +151,4 @@ def _build(trials: Iterable[Trial], config: ViewsConfig, extractor, kinds: Seque
     features = {k: np.concatenate(v, axis=0) for k, v in chunks.items()}
     return Dataset(views=tuple(names), trial_ids=np.asarray(ids), labels=np.asarray(labels),
                    features=features, fingerprint=digest.hexdigest(), sources=np.asarray(sources),
-                   examples=examples)
+                   examples=examples, image_sizes=sizes)

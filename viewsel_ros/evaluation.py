@@ -70,7 +70,7 @@ __all__ = [
 
 REPORT_SCHEMA = "viewsel.report/1"
 #: Detector names with a fast cross-validation path.
-DETECTORS = ("svm",)
+DETECTORS = ("svm", "forest")
 _SVM_CV_PARAMS = ("C", "tol")
 # SVMDetector parameters that do not change its predictions (only predict_proba).
 _SVM_IGNORED = ("calibration", "calibration_folds", "random_state")
@@ -231,6 +231,8 @@ def _fold_decider(detector: Any, params: Mapping[str, Any] | None
                   ) -> Callable[[np.ndarray, np.ndarray, np.ndarray, int, list], tuple[list, list | None]]:
     """A function ``(X2d, labels, y_idx, n_classes, folds) -> (pred_idx per fold, decisions per fold | None)``."""
     if isinstance(detector, str):
+        if detector == "forest":
+            return _forest_decider(_forest_settings(params, None))
         if detector != "svm":
             raise ConfigError("--detector", f"unknown detector {detector!r}", f"one of {DETECTORS}")
         p = dict(params or {})
@@ -270,6 +272,121 @@ def _fold_decider(detector: Any, params: Mapping[str, Any] | None
     return generic
 
 
+def _forest_settings(params: Mapping[str, Any] | None, seed: int | None) -> dict[str, Any]:
+    """Validated :class:`~viewsel_ros.forest.DiscriminativeForest` parameters (``oob_score`` on:
+    the forest's out-of-bag outputs replace the inner CV; ``random_state`` defaults to ``seed``)."""
+    from .forest import DiscriminativeForest
+
+    p = dict(params or {})
+    allowed = sorted(set(DiscriminativeForest().get_params()) - {"oob_score"})
+    unknown = sorted(set(p) - set(allowed))
+    if unknown:
+        raise ConfigError("detector params", f"unknown forest parameter(s) {unknown}", f"use {allowed}")
+    p.setdefault("random_state", 0 if seed is None else int(seed))
+    if p["random_state"] is None:
+        raise ConfigError("detector params", "the forest's random_state must be an integer in cross-validation "
+                          "(every fold's forest is seeded from it)", "use random_state=0")
+    est = DiscriminativeForest(**p, oob_score=True)
+    est._check_params()
+    if not est.bootstrap:
+        raise ConfigError("detector params", "cross-validating the forest needs bootstrap=True (its out-of-bag "
+                          "outputs choose views and make the active selector's correctness labels)",
+                          "drop bootstrap=False")
+    return est.get_params()
+
+
+def forest_fold_seed(random_state: int, fold: int) -> int:
+    """The seed of the forest trained on fold ``fold`` of a cross-validation (fold order of the
+    splits); the forest on all trials (the bundle's) uses ``random_state`` itself."""
+    return int(np.random.SeedSequence([int(random_state), int(fold)]).generate_state(1)[0])
+
+
+def _forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat_trials: Sequence[int] = (),
+                    keep_models: bool = False, tick: Callable[[], None] | None = None) -> Callable:
+    """The forest's fold function for :func:`_run`: ``(preds, decisions, extra)`` per view.
+
+    ``extra`` holds per fold the out-of-bag class probabilities of the training part (``oob``,
+    (n_train, k); a trial that was in every tree's bootstrap sample, rare with 100 trees, gets the
+    whole forest's in-sample probabilities instead, and is counted in ``oob_filled``), the test
+    probabilities (``proba``), with ``heat_trials`` the heat maps and probabilities of those
+    trials in the first fold that tests them (``heat`` {trial: (cells, proba)}), and with
+    ``keep_models`` the fitted forests. ``all_data``: the forest of fold 0 is seeded with
+    ``random_state`` itself (the model a bundle stores), otherwise fold f with
+    :func:`forest_fold_seed`.
+    """
+    from .forest import DiscriminativeForest
+
+    base = {k: v for k, v in settings.items() if k not in ("random_state", "oob_score")}
+    rs = int(settings["random_state"])
+    wanted = set(int(t) for t in heat_trials)
+
+    def forest(X2, labels, y_idx, k, folds):
+        preds, decs = [], []
+        extra: dict[str, Any] = {"oob": [], "proba": [], "oob_filled": 0, "heat": {}, "models": []}
+        for f, (tr, te) in enumerate(folds):
+            seed = rs if all_data else forest_fold_seed(rs, f)
+            est = DiscriminativeForest(**base, oob_score=True, random_state=seed).fit(X2[tr], labels[tr])
+            oob = np.array(est.oob_decision_function_, dtype=np.float64)
+            miss = ~np.isfinite(oob).all(axis=1)
+            if miss.any():
+                oob[miss] = est.predict_proba(X2[tr[miss]])
+                extra["oob_filled"] += int(miss.sum())
+            extra["oob"].append(oob)
+            if te.size:
+                P = est.predict_proba(X2[te])
+            else:
+                P = np.zeros((0, k))
+            extra["proba"].append(P)
+            preds.append(np.argmax(P, axis=1).astype(np.intp))
+            decs.append((P[:, 1:2] - P[:, 0:1]) if k == 2 else P - 1.0 / k)
+            for i in np.flatnonzero(np.isin(te, list(wanted))):
+                t = int(te[i])
+                if t not in extra["heat"]:
+                    extra["heat"][t] = (est.heatmap(X2[te[i]]), P[i])
+            if keep_models:
+                extra["models"].append(est)
+            if tick is not None:
+                tick()
+        return preds, decs, extra
+
+    forest.float32 = True  # type: ignore[attr-defined]
+    return forest
+
+
+def _oob_inputs(oob: np.ndarray, y_loc: np.ndarray) -> dict[str, np.ndarray]:
+    """What :class:`ActiveSelector` learns from, from the forests' out-of-bag outputs.
+
+    Args:
+        oob: (t, n, k) out-of-bag class probabilities of every view's forest on the t training trials.
+        y_loc: (t,) true class indices.
+
+    Returns:
+        ``correct`` (1, t, n), ``pred`` (1, t, n), ``static_rank`` (n,) (by out-of-bag accuracy),
+        ``proba`` (1, t, n, k).
+    """
+    pred = np.argmax(oob, axis=2)
+    correct = pred == y_loc[:, None]
+    return {"correct": correct[None], "pred": pred[None], "static_rank": rank_views(correct.mean(axis=0)),
+            "proba": oob[None]}
+
+
+class _Ticker:
+    """Thread-safe progress over ``total`` forest fits (they take ~1 s each)."""
+
+    def __init__(self, total: int, progress: Progress | None, tag: str) -> None:
+        import threading
+
+        self.total, self.progress, self.tag, self.done = total, progress, tag, 0
+        self._lock = threading.Lock()
+
+    def __call__(self) -> None:
+        with self._lock:
+            self.done += 1
+            done = self.done
+        if self.progress is not None:
+            self.progress(done, self.total, f"{self.tag}: {done}/{self.total} forests")
+
+
 def _check_X(X: Any, m: int | None = None, views: Sequence[str] | None = None) -> np.ndarray:
     where = "features"
     try:
@@ -306,8 +423,9 @@ def _n_jobs(n_jobs: int | None) -> int:
 
 def _run(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
          fold_list: list[tuple[np.ndarray, np.ndarray]], decider: Callable, names: Sequence[str],
-         progress: Progress | None, tag: str, n_jobs: int | None) -> tuple[list, list | None]:
-    """Predictions (and decisions) of every view on every fold: ``[view][fold] -> (n_test, ...)``.
+         progress: Progress | None, tag: str, n_jobs: int | None) -> tuple[list, list | None, list]:
+    """Predictions (and decisions) of every view on every fold: ``[view][fold] -> (n_test, ...)``,
+    and per view what else the decider returned (the forest's out-of-bag outputs; else None).
 
     Views run in ``n_jobs`` threads (numpy releases the GIL in its loops and matrix products) with
     BLAS limited to one thread, so results do not depend on ``n_jobs``.
@@ -315,8 +433,10 @@ def _run(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
     n = X.shape[1]
     jobs = _n_jobs(n_jobs)
 
-    def one(v: int) -> tuple[list, list | None]:
-        return decider(np.ascontiguousarray(X[:, v, :], dtype=np.float64), labels, y_idx, n_classes, fold_list)
+    def one(v: int) -> tuple[Any, ...]:
+        # the forest reads float32 maps (and copies float64 ones): no 8-byte copy of a 62720-d map
+        dtype = np.float32 if getattr(decider, "float32", False) else np.float64
+        return decider(np.ascontiguousarray(X[:, v, :], dtype=dtype), labels, y_idx, n_classes, fold_list)
 
     out: list[Any] = [None] * n
     with threadpool_limits(limits=1, user_api="blas"):
@@ -334,7 +454,7 @@ def _run(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
                         progress(done, n, f"{tag}: {names[futures[fut]]}")
     preds = [o[0] for o in out]
     decs = None if any(o[1] is None for o in out) else [o[1] for o in out]
-    return preds, decs
+    return preds, decs, [o[2] if len(o) > 2 else None for o in out]
 
 
 def _assemble(classes: np.ndarray, y_idx: np.ndarray, outer: list[tuple[np.ndarray, np.ndarray]],
@@ -382,7 +502,7 @@ def cross_val_view_predictions(X: np.ndarray, y: Any, splits: Splits, *, detecto
     outer, rep_of, _ = _repeat_structure(splits, labels.size)
     decider = _fold_decider(detector, params)
     names = [f"view {v}" for v in range(A.shape[1])]
-    preds, decs = _run(A, labels, y_idx, classes.size, outer, decider, names, progress, _tag(detector), n_jobs)
+    preds, decs, _ = _run(A, labels, y_idx, classes.size, outer, decider, names, progress, _tag(detector), n_jobs)
     return _assemble(classes, y_idx, outer, rep_of, preds, decs)
 
 
@@ -422,7 +542,7 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
                     detector: Any = "svm", params: Mapping[str, Any] | None = None, folds: int = 10,
                     repeats: int = 10, seed: int | None = None, inner_repeats: int = 1,
                     progress: Progress | None = None, n_jobs: int | None = None,
-                    return_predictions: bool = False) -> dict[str, Any]:
+                    return_predictions: bool = False, heat_trials: Sequence[int] = ()) -> dict[str, Any]:
     """Per-view CV accuracy, the best view, the random-view mean and the nested static estimate.
 
     Args:
@@ -430,12 +550,18 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         y: (m,) class names.
         views: the n_views view names, in feature order.
         splits: outer folds (whole repeats); default ``make_splits(y, folds, repeats, seed or 0)``.
-        detector: ``"svm"`` or an unfitted scikit-learn classifier.
-        params: parameters of a named detector (``{"C": ..., "tol": ...}``).
+        detector: ``"svm"``, ``"forest"`` or an unfitted scikit-learn classifier.
+        params: parameters of a named detector (SVM: ``{"C": ..., "tol": ...}``; forest: any
+            :class:`~viewsel_ros.forest.DiscriminativeForest` parameter but ``oob_score``).
         folds, repeats: protocol used when ``splits`` is None.
         seed: seed of the default splits and of the inner splits (inner fold f uses
             ``SeedSequence([seed, f])``); ``None`` derives the inner seeds from the outer splits.
-        inner_repeats: repeats of the inner CV that chooses the view in each outer training part.
+            The forest of outer fold f is seeded ``forest_fold_seed(random_state, f)`` with
+            ``random_state`` from ``params``, default ``seed`` (0 when None).
+        inner_repeats: repeats of the inner CV that chooses the view in each outer training part
+            (the forest has no inner CV: it chooses by out-of-bag accuracy on the training part).
+        heat_trials: (forest) trial indices whose out-of-fold heat maps to return under ``"_heat"``
+            {view: {trial: (cells (S, S), proba (k,))}}, from the first outer fold testing each.
         progress: ``progress(done, total, text)`` after each view.
         n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
         return_predictions: also return the :class:`ViewPredictions` under ``"_predictions"``
@@ -466,27 +592,43 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
     if isinstance(inner_repeats, bool) or not isinstance(inner_repeats, (int, np.integer)) or inner_repeats < 1:
         raise ConfigError("inner_repeats", f"must be an integer >= 1, got {inner_repeats!r}", "use 1")
     outer, rep_of, fold_counts = _repeat_structure(splits, labels.size)
-    decider = _fold_decider(detector, params)
-    base = _inner_seed_base(outer) if seed is None else int(seed)
-    inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
-    # One pass per view over every fold: the outer folds, then each outer fold's inner folds.
-    fold_list = list(outer)
-    inner_pos = []
-    for sp in inner:
-        inner_pos.append((len(fold_list), len(fold_list) + len(sp)))
-        fold_list.extend(sp)
-    preds, decs = _run(A, labels, y_idx, classes.size, fold_list, decider, views, progress, _tag(detector), n_jobs)
+    forest = isinstance(detector, str) and detector == "forest"
+    n = len(views)
     F = len(outer)
+    if forest:
+        # The forest chooses the view inside each outer training part by its out-of-bag accuracy
+        # (free with the outer fit) instead of an inner CV, which would multiply its cost tenfold.
+        settings = _forest_settings(params, seed)
+        ticker = _Ticker(n * F, progress, "forest")
+        decider = _forest_decider(settings, heat_trials=heat_trials, tick=ticker)
+        fold_list = list(outer)
+        inner, inner_ks, inner_pos = [], [], []
+    else:
+        decider = _fold_decider(detector, params)
+        base = _inner_seed_base(outer) if seed is None else int(seed)
+        inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
+        # One pass per view over every fold: the outer folds, then each outer fold's inner folds.
+        fold_list = list(outer)
+        inner_pos = []
+        for sp in inner:
+            inner_pos.append((len(fold_list), len(fold_list) + len(sp)))
+            fold_list.extend(sp)
+    preds, decs, extras = _run(A, labels, y_idx, classes.size, fold_list, decider, views,
+                               None if forest else progress, _tag(detector), n_jobs)
     vp = _assemble(classes, y_idx, outer, rep_of, [p[:F] for p in preds],
                    None if decs is None else [d[:F] for d in decs])
     acc, std = view_scores(vp)
     ranking = rank_views(acc, std)
     best = int(ranking[0])
 
-    # Nested static selection: choose on the inner CV of each outer training part.
-    n = len(views)
+    # Nested static selection: choose on the inner CV (forest: the out-of-bag accuracy) of each
+    # outer training part.
     chosen = np.empty(F, dtype=np.intp)
     for f, (tr, _) in enumerate(outer):
+        if forest:
+            oob_acc = [float(np.mean(np.argmax(extras[v]["oob"][f], axis=1) == y_idx[tr])) for v in range(n)]
+            chosen[f] = choose_view(oob_acc)
+            continue
         a, b = inner_pos[f]
         inner_correct = np.zeros((inner_repeats, n))
         for q, (_, te) in enumerate(inner[f]):
@@ -522,11 +664,17 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
             "chosen": {views[v]: int(counts[v]) for v in order},
             "repeat_accuracies": [float(a) for a in static_rep],
             "inner_folds": sorted({int(k) for k in inner_ks}),
-            "inner_repeats": int(inner_repeats),
+            "inner_repeats": 0 if forest else int(inner_repeats),
+            "chosen_by": "out-of-bag accuracy" if forest else "inner cross-validation",
         },
         "repeats": int(R),
         "folds": sorted({int(k) for k in fold_counts}),
     }
+    if forest:
+        result["params"] = {k: v for k, v in settings.items() if k != "oob_score"}
+        result["oob_filled"] = int(sum(e["oob_filled"] for e in extras))
+        result["_heat"] = {views[v]: extras[v]["heat"] for v in range(n)}
+        result["_outputs"] = (preds, decs, extras)
     if return_predictions:
         result["_predictions"] = vp
     return result
@@ -588,8 +736,8 @@ def build_report(results: Mapping[str, Mapping[str, Any]], *, trials: int, class
 def _svm_settings(detector: Any, params: Mapping[str, Any] | None, seed: int | None) -> dict[str, Any]:
     """The SVM detector settings the active path needs (validated like the static path)."""
     if not (isinstance(detector, str) and detector == "svm"):
-        raise ConfigError("--detector", f"active selection supports the 'svm' detector only, got {_tag(detector)!r}",
-                          "use --detector svm")
+        raise ConfigError("--detector", f"active selection supports the 'svm' and 'forest' detectors, got "
+                          f"{_tag(detector)!r}", "use --detector svm or --detector forest")
     _fold_decider(detector, params)  # validates the names and values
     p = dict(params or {})
     calibration = str(p.get("calibration", "sigmoid"))
@@ -672,8 +820,8 @@ def _oof_arrays(splits: list[tuple[np.ndarray, np.ndarray]], k: int, preds: list
 
 def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, folds: int = 10,
                inner_repeats: int = 1, seed: int = 0, detector: str = "svm", params: Mapping[str, Any] | None = None,
-               selector_params: Mapping[str, Any] | None = None, n_jobs: int | None = None
-               ) -> tuple[ActiveSelector, dict[str, Any]]:
+               selector_params: Mapping[str, Any] | None = None, n_jobs: int | None = None,
+               progress: Progress | None = None) -> tuple[ActiveSelector, dict[str, Any]]:
     """Fit the active selector on all trials: the model a bundle stores (Algorithm 1 + thresholds).
 
     The correctness labels and the static tie-break order come from ``inner_repeats`` x k-fold
@@ -682,15 +830,23 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     ``SVMDetector(random_state=seed).fit(X_det[:, v], y)`` fits (so the bundle's detectors and
     the selector's thresholds agree). The same steps as every outer fold of :func:`evaluate_active`.
 
+    With ``detector="forest"`` every view's forest is fitted once on all trials
+    (``DiscriminativeForest(random_state=...)``, the bundle's detectors, returned in
+    ``info["forests"]``) and its out-of-bag outputs replace the out-of-fold predictions and the
+    calibration (forest probabilities are used as they are); the IOV classifier is the selector's
+    SVM on ``X_iov`` (e.g. pooled CNN features: the paper's SVM-on-CNN IOV with forest OCVs).
+
     Args:
         X_det: (m, n, D) detector features.
         y: (m,) class names.
         X_iov: (m, n, D') features the IOV sees (default ``X_det``).
         folds, inner_repeats, seed: the out-of-fold protocol.
-        detector: ``"svm"`` (the only detector with an active path).
-        params: SVM parameters (``C``, ``tol``, ``calibration``, ``calibration_folds``, ``random_state``).
+        detector: ``"svm"`` or ``"forest"``.
+        params: SVM parameters (``C``, ``tol``, ``calibration``, ``calibration_folds``, ``random_state``),
+            or forest parameters.
         selector_params: :class:`ActiveSelector` parameters.
         n_jobs: views in parallel threads.
+        progress: (forest) ``progress(done, total, text)`` after each view's forest.
 
     Returns:
         ``(selector, info)``; info holds ``correct`` (m, n) majority labels, ``static_rank``,
@@ -706,9 +862,12 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     if Xi.shape[1] != A.shape[1]:
         raise DataError("IOV features", f"{Xi.shape[1]} views of IOV features but {A.shape[1]} of detector features",
                         "give both feature arrays the same views, in the same order")
-    settings = _svm_settings(detector, params, seed)
+    forest = detector == "forest"
+    settings = _forest_settings(params, seed) if forest else _svm_settings(detector, params, seed)
     if classes.size < 2:
         raise DataError("labels", f"only one class {classes.tolist()}", "record trials of the other outcome(s) too")
+    if forest:
+        return _fit_active_forest(A, Xi, labels, y_idx, settings, selector_params, n_jobs, progress)
     k = int(min(folds, np.bincount(y_idx).min()))
     if k < 2:
         c = int(np.argmin(np.bincount(y_idx)))
@@ -718,8 +877,8 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     cal = _calibration_folds(y_idx, settings)
     fold_list = list(splits) + (cal or [])
     decider = _fold_decider(detector, {"C": settings["C"], "tol": settings["tol"]})
-    preds, decs = _run(A, labels, y_idx, classes.size, fold_list, decider, [f"view {v}" for v in range(A.shape[1])],
-                       None, "svm", n_jobs)
+    preds, decs, _ = _run(A, labels, y_idx, classes.size, fold_list, decider,
+                          [f"view {v}" for v in range(A.shape[1])], None, "svm", n_jobs)
     m = labels.size
     loc = np.arange(m)
     pred_in, dec_in = _oof_arrays(splits, k, preds, decs, 0, loc, m)
@@ -730,6 +889,25 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=pred_in, oof_proba=inp["proba"])
     info = {"correct": majority_correct(inp["correct"]), "static_rank": inp["static_rank"], "calib_a": inp["calib_a"],
             "calib_b": inp["calib_b"], "folds": k}
+    return sel, info
+
+
+def _fit_active_forest(A: np.ndarray, Xi: np.ndarray, labels: np.ndarray, y_idx: np.ndarray,
+                       settings: Mapping[str, Any], selector_params: Mapping[str, Any] | None,
+                       n_jobs: int | None, progress: Progress | None) -> tuple[ActiveSelector, dict[str, Any]]:
+    """:func:`fit_active` for forest detectors (see there)."""
+    m, n = A.shape[:2]
+    ticker = _Ticker(n, progress, "forest on all trials")
+    decider = _forest_decider(settings, all_data=True, keep_models=True, tick=ticker)
+    every = np.arange(m, dtype=np.intp)
+    _, _, extras = _run(A, labels, y_idx, int(y_idx.max()) + 1, [(every, every[:0])], decider,
+                        [f"view {v}" for v in range(n)], None, "forest", n_jobs)
+    inp = _oob_inputs(np.stack([e["oob"][0] for e in extras], axis=1), y_idx)
+    sel = _selector(selector_params)
+    with threadpool_limits(limits=1, user_api="blas"):
+        sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=inp["pred"], oof_proba=inp["proba"])
+    info = {"correct": inp["correct"][0], "static_rank": inp["static_rank"], "folds": 0,
+            "forests": [e["models"][0] for e in extras], "oob_filled": int(sum(e["oob_filled"] for e in extras))}
     return sel, info
 
 
@@ -754,7 +932,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
                     seed: int | None = None, inner_repeats: int = 1,
                     selector_params: Mapping[str, Any] | None = None, mode_margin: float = 0.01,
                     mode_z: float = 2.0, progress: Progress | None = None, n_jobs: int | None = None,
-                    return_predictions: bool = False) -> dict[str, Any]:
+                    return_predictions: bool = False, forest_outputs: tuple | None = None,
+                    return_model: bool = False) -> dict[str, Any]:
     """Nested CV of two-stage active selection (IOV -> OCV), its fallback, the oracle and baselines.
 
     See the module doc (*Nested estimate of active selection*). Paired with
@@ -767,9 +946,12 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         views: view names in feature order.
         splits: outer folds (whole repeats); default ``make_splits(y, folds, repeats, seed or 0)``.
         X_iov: (m, n, D') features the IOV sees (another backbone or kind); default ``X_det``.
-        detector: ``"svm"``.
+        detector: ``"svm"`` or ``"forest"`` (the OCV detectors; the IOV classifier is always the
+            selector's linear SVM on ``X_iov``). With the forest, each outer training part's
+            correctness labels, static order and fallback probabilities come from its forests'
+            out-of-bag outputs (no inner CV), and the test probabilities are the forests' own.
         params: SVM parameters (``C``, ``tol``, ``calibration``, ``calibration_folds``, ``random_state``;
-            ``random_state`` defaults to ``seed`` as in ``viewsel train``).
+            ``random_state`` defaults to ``seed`` as in ``viewsel train``), or forest parameters.
         static_result: an :func:`evaluate_static` result on the same splits; its per-repeat static
             accuracies are then the static side of the mode choice.
         generic_views: names of the views marked generic (their accuracy is reported as a baseline).
@@ -787,6 +969,11 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         n_jobs: parallel threads for the per-view CV pass (None: min(2, CPUs)); the outer folds'
             selectors are fitted one after the other (their many small array operations hold
             the GIL, so threads would only slow them down). Results do not depend on it.
+        forest_outputs: (forest) the ``(preds, decisions, extras)`` of the outer folds from a previous
+            :func:`evaluate_static` on the same splits and parameters (its ``"_outputs"``), so the
+            forests are not grown twice.
+        return_model: also return :func:`fit_active`'s ``(selector, info)`` on all trials under
+            ``"_model"`` (what ``viewsel train`` stores; info of the forest holds its forests).
         return_predictions: also return, under ``"_predictions"`` (not JSON-serialisable), the
             outer :class:`ViewPredictions` (``vp``) and (R, m) arrays ``ocv``, ``active_pred``,
             ``static_pred``, ``fallback_pred``/``views_used``/``images`` {budget: (R, m)}, and
@@ -814,7 +1001,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         raise DataError("views", f"view names are not unique: {views}", "give every view its own name")
     A = _check_X(X_det, labels.size, views)
     Xi = A if X_iov is None else _check_X(X_iov, labels.size, views)
-    settings = _svm_settings(detector, params, seed)
+    forest = detector == "forest"
+    settings = _forest_settings(params, seed) if forest else _svm_settings(detector, params, seed)
     unknown = [g for g in generic_views if g not in views]
     if unknown:
         raise DataError("generic views", f"{unknown} are not among the views {views}",
@@ -829,43 +1017,62 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         splits = make_splits(labels, folds=folds, repeats=repeats, seed=0 if seed is None else seed)
     outer, rep_of, fold_counts = _repeat_structure(splits, labels.size)
     _selector(selector_params)._check_params()
-    base = _inner_seed_base(outer) if seed is None else int(seed)
-    inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
-    cal = [_calibration_folds(y_idx[tr], settings) for tr, _ in outer]
-
-    # One pass per view over every fold: outer, then per outer fold its inner and calibration folds.
-    fold_list = list(outer)
-    pos_inner, pos_cal = [], []
-    for f, (tr, _) in enumerate(outer):
-        pos_inner.append(len(fold_list))
-        fold_list.extend(inner[f])
-        pos_cal.append(len(fold_list))
-        fold_list.extend([(tr[a], tr[b]) for a, b in (cal[f] or [])])
-    decider = _fold_decider(detector, {"C": settings["C"], "tol": settings["tol"]})
-    preds, decs = _run(A, labels, y_idx, classes.size, fold_list, decider, views, progress, "active svm", n_jobs)
     F = len(outer)
+    fold_list = list(outer)
+    if forest:
+        # no inner folds: the outer forests' out-of-bag outputs on the training part stand in for
+        # the inner out-of-fold predictions and the calibration (see fit_active)
+        inner, inner_ks, cal = [], [], []
+        decider = _forest_decider(settings, tick=_Ticker(n * F, progress, "active forest"))
+    else:
+        base = _inner_seed_base(outer) if seed is None else int(seed)
+        inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
+        cal = [_calibration_folds(y_idx[tr], settings) for tr, _ in outer]
+        # One pass per view over every fold: outer, then per outer fold its inner and calibration folds.
+        pos_inner, pos_cal = [], []
+        for f, (tr, _) in enumerate(outer):
+            pos_inner.append(len(fold_list))
+            fold_list.extend(inner[f])
+            pos_cal.append(len(fold_list))
+            fold_list.extend([(tr[a], tr[b]) for a, b in (cal[f] or [])])
+        decider = _fold_decider(detector, {"C": settings["C"], "tol": settings["tol"]})
+    if forest and forest_outputs is not None:
+        preds, decs, extras = forest_outputs
+    else:
+        preds, decs, extras = _run(A, labels, y_idx, classes.size, fold_list, decider, views,
+                                   None if forest else progress, f"active {detector}", n_jobs)
     vp = _assemble(classes, y_idx, outer, rep_of, [p[:F] for p in preds], [d[:F] for d in decs])
     R, m = vp.pred.shape[:2]
     nb = len(blist)
 
-    def one_fold(f: int) -> dict[str, Any]:
-        tr, te = outer[f]
+    def fold_inputs(f: int) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """The selector's training inputs in outer fold f, its inner predictions, and the
+        outer test trials' calibrated probabilities (t_te, n, k)."""
+        tr, _ = outer[f]
+        y_loc = y_idx[tr]
+        if forest:
+            inp = _oob_inputs(np.stack([extras[v]["oob"][f] for v in range(n)], axis=1), y_loc)
+            return inp, inp["pred"], np.stack([extras[v]["proba"][f] for v in range(n)], axis=1)
         loc = np.full(m, -1, dtype=np.intp)
         loc[tr] = np.arange(tr.size)
-        y_loc = y_idx[tr]
         pred_in, dec_in = _oof_arrays(inner[f], inner_ks[f], preds, decs, pos_inner[f], loc, tr.size)
         calib_dec = None
         if cal[f] is not None:
             calib_dec = _oof_arrays([(tr[a], tr[b]) for a, b in cal[f]], len(cal[f]), preds, decs, pos_cal[f],
                                     loc, tr.size)[1][0]
         inp = _selector_inputs(pred_in, dec_in, y_loc, calib_dec)
+        dec_te = np.stack([decs[v][f] for v in range(n)], axis=1)  # (t_te, n, n_out)
+        return inp, pred_in, proba_from_decisions(dec_te, inp["calib_a"], inp["calib_b"])
+
+    def one_fold(f: int) -> dict[str, Any]:
+        tr, te = outer[f]
+        y_loc = y_idx[tr]
+        inp, pred_in, proba_te = fold_inputs(f)
         sel = _selector(selector_params).fit(Xi[tr], inp["correct"], inp["static_rank"], y_idx=y_loc,
                                              oof_pred=pred_in, oof_proba=inp["proba"])
         r = rep_of[f]
         rank = sel.rank(Xi[te, sel.iov_])
         pred_te = vp.pred[r, te].astype(np.intp)  # (t_te, n)
-        dec_te = np.stack([decs[v][f] for v in range(n)], axis=1)  # (t_te, n, n_out)
-        proba_te = proba_from_decisions(dec_te, inp["calib_a"], inp["calib_b"])
         path = fallback_path(rank, proba_te, pred_te, sel.fusion)
         rows = np.arange(te.size)
         needs_iov = not sel.context_free_
@@ -921,9 +1128,10 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
     fb = {b: figures(fb_pred[i]) for i, b in enumerate(blist)}
     acc, _ = view_scores(vp)
 
-    full, _info = fit_active(A, labels, X_iov=None if X_iov is None else Xi, folds=int(max(fold_counts)),
-                             inner_repeats=int(inner_repeats), seed=0 if seed is None else int(seed),
-                             params=params, selector_params=selector_params, n_jobs=n_jobs)
+    full, full_info = fit_active(A, labels, X_iov=None if X_iov is None else Xi, folds=int(max(fold_counts)),
+                                 inner_repeats=int(inner_repeats), seed=0 if seed is None else int(seed),
+                                 detector=detector, params=params, selector_params=selector_params, n_jobs=n_jobs,
+                                 progress=progress)
 
     def counts_of(idx: np.ndarray) -> dict[str, int]:
         c = np.bincount(idx.ravel(), minlength=n)
@@ -972,10 +1180,13 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         "repeats": int(R),
         "folds": sorted({int(k) for k in fold_counts}),
         "inner_folds": sorted({int(k) for k in inner_ks}),
-        "inner_repeats": int(inner_repeats),
+        "inner_repeats": 0 if forest else int(inner_repeats),
+        "correctness_from": "out-of-bag forest outputs" if forest else "inner cross-validation",
         "selector": {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.get_params().items()},
         "iov_features_separate": X_iov is not None,
     }
+    if return_model:
+        result["_model"] = (full, full_info)
     gen = [g for g in views if g in set(generic_views)]
     if gen:
         _, std_v = view_scores(vp)

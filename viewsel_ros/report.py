@@ -9,7 +9,8 @@ It is written for a reader who knows nothing of ROS: a headline says which camer
 by how much against a camera picked at random and the generic whole-scene view, and how honest
 that figure is; then per-view accuracy bars per detector, the comparison of static / active /
 fallback / oracle selection, how often each view was chosen, where the cameras are (coloured
-by accuracy) and what they see.
+by accuracy) and what they see, and, for the discriminative forest, where in the image it looks
+(its heat maps over the example thumbnails, ``report["heatmaps"]``).
 
 Input is a ``viewsel.report/1`` dict (see :func:`viewsel_ros.training.evaluate`), optionally
 with the ``active`` and ``mode`` sections of active viewpoint selection; every section the
@@ -40,9 +41,18 @@ MAX_THUMB = 160
 #: at most this many example images per view are embedded
 MAX_EXAMPLES = 3
 
+#: the heat-map gallery shows at most this many views (the forest's ranking, best first)
+HEATMAP_MAX_VIEWS = 8
+#: how the cell grid is spread over a thumbnail: "nearest" is the paper's definition (a pixel's weight is its
+#: cell's weight); "linear" would smooth it
+HEATMAP_INTERPOLATION = "nearest"
+#: colour map (a name of viewsel_ros.heatmap.COLORMAPS) and blending weight of the heat-map gallery
+HEATMAP_COLORMAP = "jet"
+HEATMAP_ALPHA = 0.5
+
 _DETECTOR_NAMES = {
     "svm": "linear support-vector machine",
-    "forest": "random forest",
+    "forest": "fine-grained discriminative forest",
     "logreg": "logistic regression",
 }
 
@@ -172,8 +182,9 @@ def _check_report(report: Any) -> None:
                             "pass a complete report")
 
 
-def _thumb_uri(img: Any, where: str) -> str:
-    """An RGB (or grey) uint8 image as a PNG data URI, shrunk to :data:`MAX_THUMB` pixels."""
+def _thumb_array(img: Any, where: str) -> np.ndarray:
+    """An RGB (or grey) uint8 image as it is embedded: (h, w) grey or (h, w, 3) RGB, shrunk to
+    :data:`MAX_THUMB` pixels (longest side)."""
     import cv2
 
     arr = np.asarray(img)
@@ -189,12 +200,24 @@ def _thumb_uri(img: Any, where: str) -> str:
     s = MAX_THUMB / max(h, w)
     if s < 1:
         arr = cv2.resize(arr, (max(1, round(w * s)), max(1, round(h * s))), interpolation=cv2.INTER_AREA)
+    return np.ascontiguousarray(arr)
+
+
+def _png_uri(arr: np.ndarray, where: str) -> str:
+    """A (h, w) grey or (h, w, 3) RGB uint8 array as a PNG data URI."""
+    import cv2
+
     if arr.ndim == 3:
         arr = cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_RGB2BGR)
     ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
-    if not ok:  # pragma: no cover - cv2 only fails on shapes rejected above
+    if not ok:  # pragma: no cover - cv2 only fails on shapes rejected by _thumb_array
         raise ImageError(where, "could not encode the example image as PNG", "")
     return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+
+
+def _thumb_uri(img: Any, where: str) -> str:
+    """An RGB (or grey) uint8 image as a PNG data URI, shrunk to :data:`MAX_THUMB` pixels."""
+    return _png_uri(_thumb_array(img, where), where)
 
 
 # =========================================================================== report access
@@ -899,14 +922,32 @@ tr.cur td{background:#eef3fa}
 .ex .imgs{display:flex;gap:4px}
 .ex img{display:block;width:calc((100% - 8px)/3);height:auto;border-radius:3px;image-rendering:auto;background:#eee}
 .ex .none{color:var(--mute);font-size:.85em}
+.hmrows{display:flex;flex-direction:column;gap:8px;margin:.5em 0}
+.hmrow{display:flex;gap:12px;align-items:flex-start;border:1px solid var(--line);border-radius:6px;
+ padding:6px 8px;background:#fff;break-inside:avoid}
+.hmrow.best{border-color:#111;box-shadow:inset 0 0 0 1px #111}
+.hmrow .h{flex:0 0 150px;display:flex;flex-direction:column;gap:2px;font-size:.92em;overflow-wrap:anywhere}
+.hmrow .acc{display:flex;align-items:baseline;gap:6px}
+.hmrow .figs{display:flex;flex-wrap:wrap;gap:8px;min-width:0}
+figure.hm{margin:0;width:min-content}
+figure.hm img{display:block;max-width:none;height:auto;border-radius:3px;background:#eee}
+figure.hm.hm-wrong img{outline:3px solid #c62828;outline-offset:-3px}
+figure.hm figcaption{display:flex;flex-direction:column;font-size:.8em;line-height:1.3;margin-top:3px;
+ min-width:110px}
+figure.hm .tid{font:.95em ui-monospace,"DejaVu Sans Mono",monospace;color:var(--mute);overflow-wrap:anywhere}
+.wrong{color:#c62828;font-weight:700;white-space:nowrap}
+.right{color:#2e7d32;font-weight:700}
+.hm-bad{color:#8a4b00}
+figure.hm .none{display:block;color:var(--mute);font-size:.85em;padding:1em 0}
 .gloss dt{font-weight:600;margin-top:.4em}
 .gloss dd{margin:0 0 .2em 1.2em}
 footer{color:var(--mute);font-size:.85em;margin-top:2em;border-top:1px solid var(--line);padding-top:.6em;
  overflow-wrap:anywhere}
-@media (max-width:640px){body{font-size:14px}main{padding:10px}dl.legend{grid-template-columns:1fr}
+@media (max-width:640px){body{font-size:14px}main{padding:10px}.hmrow{flex-direction:column}
+ .hmrow .h{flex:none}dl.legend{grid-template-columns:1fr}
  dl.legend dd{margin-bottom:.4em}.headline .big{font-size:1.5em}}
 @media print{body{font-size:10.5pt}main{max-width:none;padding:0}.noprint{display:none}
- svg,table,.card,.panel,.ex,dl.legend{break-inside:avoid}h2,h3,h4{break-after:avoid}svg.pose{border:none}}
+ svg,table,.card,.panel,.ex,.hmrow,dl.legend{break-inside:avoid}h2,h3,h4{break-after:avoid}svg.pose{border:none}}
 """
 
 
@@ -1210,6 +1251,217 @@ def _examples_section(examples: Mapping[str, Sequence[np.ndarray]] | None, dets:
     return "".join(out)
 
 
+# --------------------------------------------------------------------------- heat-map gallery
+def _heat_entry(e: Any, grid: int | None) -> tuple[dict[str, Any] | None, str]:
+    """One validated gallery entry of ``report["heatmaps"]["views"][view]``, or (None, why not)."""
+    if not isinstance(e, Mapping):
+        return None, f"the entry is a {type(e).__name__}, not a mapping"
+    try:
+        cells = np.asarray(e.get("cells"), dtype=np.float64)
+    except (TypeError, ValueError):
+        return None, "its cells are not a numeric grid"
+    want = f"{grid}×{grid}" if grid else "2-D"
+    if cells.ndim != 2 or cells.size == 0 or (grid and cells.shape != (grid, grid)):
+        return None, f"its cells have shape {'×'.join(map(str, cells.shape)) or 'scalar'}, expected {want}"
+    if not np.isfinite(cells).all():
+        return None, "its cells contain NaN or infinity"
+    if (cells < 0).any():
+        return None, "its cells contain negative weights"
+    size = e.get("image_size")
+    vals = [_num(v) for v in size] if isinstance(size, Sequence) and not isinstance(size, str) else []
+    if len(vals) != 2 or any(v is None or v < 1 for v in vals):
+        return None, f"image_size must be [W, H] in pixels, got {size!r}"
+    W, H = vals
+    box = e.get("box")
+    bv = [_num(v) for v in box] if isinstance(box, Sequence) and not isinstance(box, str) else []
+    if len(bv) != 4 or any(v is None for v in bv) or bv[2] <= 0 or bv[3] <= 0:
+        return None, f"box must be [x, y, w, h] with w, h > 0, got {box!r}"
+    x, y, w, h = bv
+    if x < -0.5 or y < -0.5 or x + w > W + 0.5 or y + h > H + 0.5:
+        return None, f"box {[round(v, 1) for v in bv]} is not inside the {W:g}×{H:g} image"
+    label, pred = e.get("label"), e.get("predicted")
+    return {"trial": str(e.get("trial", "?")), "label": None if label is None else str(label),
+            "predicted": None if pred is None else str(pred), "confidence": _num(e.get("confidence")),
+            "cells": cells, "box": (x, y, w, h), "size": (W, H)}, ""
+
+
+def _thumb_box(box: Sequence[float], size: Sequence[float], tw: int, th: int) -> tuple[int, int, int, int]:
+    """A box of the original W×H image in pixels of a tw×th scaled copy: scaled, rounded, clipped."""
+    (x, y, w, h), (W, H) = box, size
+    sx, sy = tw / W, th / H
+    x0 = min(max(round(x * sx), 0), tw - 1)
+    y0 = min(max(round(y * sy), 0), th - 1)
+    x1 = min(max(round((x + w) * sx), x0 + 1), tw)
+    y1 = min(max(round((y + h) * sy), y0 + 1), th)
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def _heat_figure(view: str, i: int, ent: dict[str, Any], img: Any, vmax: float, det: str) -> tuple[str, str]:
+    """One gallery figure (HTML) and, if the map could not be drawn, why not."""
+    from .errors import ConfigError
+    from .heatmap import overlay
+
+    why = "" if img is not None else "no example image for this trial"
+    pic = '<span class="none">no example image</span>'
+    if img is not None:
+        thumb = _thumb_array(img, f"examples[{view!r}][{i}]")
+        rgb = np.repeat(thumb[:, :, None], 3, axis=2) if thumb.ndim == 2 else thumb
+        th, tw = rgb.shape[:2]
+        W, H = ent["size"]
+        if abs(th - H * tw / W) > 1.0 + 0.03 * th:
+            why = (f"the example image ({tw}×{th}) is not a scaled copy of the {W:g}×{H:g} image the map "
+                   "belongs to")
+        else:
+            try:
+                rgb = overlay(rgb, ent["cells"], box=_thumb_box(ent["box"], ent["size"], tw, th),
+                              alpha=HEATMAP_ALPHA, colormap=HEATMAP_COLORMAP, vmax=vmax,
+                              interpolation=HEATMAP_INTERPOLATION)
+            except (DataError, ConfigError, ImageError) as exc:
+                why = f"the map does not fit the {tw}×{th} example image ({exc})"
+        alt = f"{view}, trial {ent['trial']}: " + ("example image (no heat map)" if why else "forest heat map")
+        pic = f'<img alt="{_e(alt)}" width="{tw}" height="{th}" src="{_png_uri(rgb, f"heatmaps[{view!r}][{i}]")}">'
+    lab, pred, conf = ent["label"], ent["predicted"], ent["confidence"]
+    wrong = lab is not None and pred is not None and lab != pred
+    mark = ('<span class="wrong" title="the forest got this trial wrong">✗ wrong</span>' if wrong else
+            '<span class="right" title="the forest got this trial right">✓</span>' if lab is not None and pred
+            is not None else "")
+    conf_t = f" {_span(f'{conf:.2f}')}" if conf is not None else ""
+    cap = (f'<span class="tid" title="trial id">{_e(ent["trial"])}</span>'
+           f'<span>true: <b>{_e(lab if lab is not None else "?")}</b></span>'
+           f'<span>{_e(det)}: <b>{_e(pred if pred is not None else "?")}</b>{conf_t} {mark}</span>')
+    if why:
+        cap += f'<span class="hm-bad">heat map not drawn: {_e(why)}</span>'
+    return f'<figure class="hm{" hm-wrong" if wrong else ""}">{pic}<figcaption>{cap}</figcaption></figure>', why
+
+
+def _heat_legend(vmax: float) -> str:
+    """A gradient bar of the gallery's colour map, 0 → vmax."""
+    import cv2
+
+    from .heatmap import COLORMAPS
+
+    n = 17
+    ramp = np.round(np.linspace(0, 255, n)).astype(np.uint8)[None, :]
+    rgb = cv2.cvtColor(cv2.applyColorMap(ramp, COLORMAPS[HEATMAP_COLORMAP]), cv2.COLOR_BGR2RGB)[0]
+    stops = "".join(f'<stop offset="{k / (n - 1):.4f}" stop-color="#{int(c[0]):02x}{int(c[1]):02x}{int(c[2]):02x}"/>'
+                    for k, c in enumerate(rgb))
+    bar_w = 300.0
+    return (f'<svg class="chart legend hm-legend" viewBox="0 0 {_f(bar_w + 130)} 46" width="{_f(bar_w + 130)}" '
+            f'height="46" role="img" aria-label="heat map colour scale">'
+            f'<defs><linearGradient id="vs-heat" x1="0" x2="1" y1="0" y2="0">{stops}</linearGradient></defs>'
+            f'<rect x="60" y="6" width="{_f(bar_w)}" height="14" fill="url(#vs-heat)" stroke="#888" '
+            'stroke-width="0.5"/>'
+            f'<text class="tick" x="54" y="17" text-anchor="end">0</text>'
+            f'<text class="tick" x="{_f(66 + bar_w)}" y="17">{_e(f"{vmax:.3g}")}</text>'
+            f'<text class="tick" x="{_f(60 + bar_w / 2)}" y="38" text-anchor="middle">'
+            f'weight of a pixel: low → high (0 → {_e(f"{vmax:.3g}")}, the same scale for every image)</text></svg>')
+
+
+def _heatmaps_section(report: Mapping[str, Any], examples: Mapping[str, Sequence[np.ndarray]] | None,
+                      dets: list[_Det]) -> str:
+    """"Where the forest looks": the forest's heat maps over the example thumbnails (``report["heatmaps"]``).
+
+    Lenient like the other optional sections: a malformed entry is shown as a note (``class="hm-bad"``)
+    instead of its map, and the page still renders.
+    """
+    hm = report.get("heatmaps")
+    if hm is None:
+        return ""
+    head = '<section id="heatmaps"><h2>Where the forest looks</h2>'
+    if not isinstance(hm, Mapping) or not isinstance(hm.get("views"), Mapping) or not hm["views"]:
+        return head + ('<p class="note hm-bad">The report\'s heat-map entry names no views with maps, so '
+                       'there is nothing to show.</p></section>')
+    det = str(hm.get("detector") or "forest")
+    gs = hm.get("grid_size")
+    grid = int(gs) if isinstance(gs, (int, np.integer)) and not isinstance(gs, bool) and gs > 0 else None
+    if not examples:
+        return head + ('<p class="note">No example images were given to the report, so the heat maps have no '
+                       'picture to be drawn on.</p></section>')
+    order = [str(v) for v in hm["views"]]
+    shown = order[:HEATMAP_MAX_VIEWS]
+    # validate every entry shown first: the colour scale must be known before drawing
+    rows: list[tuple[str, list[tuple[dict[str, Any] | None, str]], str]] = []
+    for v in shown:
+        ents = hm["views"][v]
+        if not isinstance(ents, Sequence) or isinstance(ents, (str, bytes)):
+            rows.append((v, [], f"its entry is a {type(ents).__name__}, not a list of trials"))
+            continue
+        rows.append((v, [_heat_entry(e, grid) for e in list(ents)[:MAX_EXAMPLES]], ""))
+    cell_max = max([float(e["cells"].max()) for _, ents, _ in rows for e, _ in ents if e is not None], default=0.0)
+    vmax = _num(hm.get("vmax"))
+    vnote = ""
+    if vmax is None or vmax <= 0:
+        vnote = (" The report gave no usable top of the colour scale, so it is the largest weight shown "
+                 "here.")
+        vmax = cell_max
+    d = next((x for x in dets if x.name == det), None)
+    sc = _Scale([d.acc[v] for v in d.views]) if d is not None else None
+    interp = ("nearest-neighbour (each coloured block is exactly one grid cell, the paper's definition)"
+              if HEATMAP_INTERPOLATION == "nearest" else
+              "linear interpolation (smoothed for display; the paper's definition is one weight per cell)")
+    g = f"{grid}×{grid}" if grid else "cell"
+    out = [head]
+    out.append(f'<p>For the example trials of each view (the same images as above), where the <b>{_e(det)}</b> '
+               f'detector found its evidence: red = high weight, blue = low. Views in the {_e(det)} detector\'s '
+               f'ranking, best first')
+    if len(order) > len(shown):
+        out.append(f'; the best {len(shown)} of the {len(order)} views with maps are shown')
+    if d is not None:
+        out.append(f'; next to each view, the {_e(det)} detector\'s accuracy on it')
+    out.append('. Under each image: the trial, its true outcome, and the forest\'s verdict with its confidence; '
+               'a red outline and <span class="wrong eg">✗ wrong</span> mark a wrong verdict.</p>')
+    out.append(_heat_legend(vmax))
+    out.append('<div class="hmrows">')
+    bad = 0
+    for v, ents, why in rows:
+        imgs = list((examples or {}).get(v) or [])
+        tags = (' <span class="tag">★ best</span>' if d is not None and v == d.best else "")
+        acc = ""
+        if d is not None and v in d.acc:
+            acc = (f'<span class="sw" style="background:{sc(d.acc[v])}"></span>' if sc else "") + \
+                  _span(_pct(d.acc[v]))
+        cells = []
+        notes = []
+        if why:
+            notes.append(f"no maps: {why}")
+            bad += 1
+        elif not imgs:
+            notes.append("no example images of this view were given, so its maps are not drawn")
+            bad += len(ents)
+        else:
+            for i, (ent, reason) in enumerate(ents):
+                if ent is None:
+                    notes.append(f"trial {i + 1}: map skipped, {reason}")
+                    bad += 1
+                    continue
+                fig, fwhy = _heat_figure(v, i, ent, imgs[i] if i < len(imgs) else None, vmax, det)
+                cells.append(fig)
+                bad += bool(fwhy)
+            if len(ents) < min(len(imgs), MAX_EXAMPLES):
+                notes.append(f"{min(len(imgs), MAX_EXAMPLES) - len(ents)} example trial(s) have no heat map")
+        note = "".join(f'<p class="note hm-bad">{_e(n)}.</p>' for n in notes)
+        out.append(f'<div class="hmrow{" best" if d is not None and v == d.best else ""}"><div class="h">'
+                   f'<b>{_e(v)}</b><span class="acc">{acc}{tags}</span></div>'
+                   f'<div class="figs">{"".join(cells)}{note}</div></div>')
+    out.append("</div>")
+    note = f" {_e(hm['note'])}" if isinstance(hm.get("note"), str) and hm["note"].strip() else ""
+    out.append(
+        f'<p class="caption">How the maps are made (Saran et al., after Yao et al.\'s fine-grained discriminative '
+        f'forest): each tree of the forest tests, at every node on an image\'s path from the root to a leaf, one '
+        f'rectangular patch of the network\'s {g} feature grid with a small classifier. A pixel\'s weight is the '
+        f'sum, over every tree, of the probability of the predicted class given by each patch classifier on the '
+        f'image\'s path whose patch covers that pixel: pixels that many confident tests looked at are hot. The '
+        f'grid covers the part of the image the network saw (its centre square, outlined by where the colour '
+        f'stops); the rest is not coloured, since no patch covers it. Drawn with {interp}, scaled 0 → '
+        f'{_e(f"{vmax:.3g}")} (the largest weight over all the maps), one scale for every image so colours compare '
+        f'across views and trials.{vnote}{note}</p>')
+    if bad:
+        out.append(f'<p class="note hm-bad">{bad} of the maps could not be drawn; the reasons are given in '
+                   'place.</p>')
+    out.append("</section>")
+    return "".join(out)
+
+
 def _features_section(report: Mapping[str, Any]) -> str:
     fc = report.get("features_compared")
     if not isinstance(fc, Mapping) or not fc:
@@ -1290,7 +1542,11 @@ def render_html(report: Mapping, views: ViewsConfig | None, examples: Mapping[st
 
     Args:
         report: a ``viewsel.report/1`` dict (as ``viewsel evaluate`` writes it), optionally with
-            ``active``, ``mode`` and ``features_compared`` sections.
+            ``active``, ``mode``, ``features_compared`` and ``heatmaps`` sections. ``heatmaps`` (the
+            forest's maps of the example trials: ``{"detector", "grid_size", "vmax", "note", "views":
+            {view: [{"trial", "label", "predicted", "confidence", "cells", "box", "image_size"}]}}``, one
+            entry per ``examples[view]`` image in the same order) becomes the gallery "Where the forest
+            looks"; a malformed entry is skipped with a note on the page, not an error.
         views: the views file (for poses and generic flags); ``None`` draws no camera layout.
         examples: ``{view: [RGB uint8 images]}`` (e.g. ``Dataset.examples``); at most
             :data:`MAX_EXAMPLES` per view are shown, shrunk to :data:`MAX_THUMB` pixels.
@@ -1323,6 +1579,7 @@ def render_html(report: Mapping, views: ViewsConfig | None, examples: Mapping[st
         _choices_section(report, dets),
         _poses_section(dets, names, views, generic),
         _examples_section(examples, dets, generic),
+        _heatmaps_section(report, examples, dets),
         _features_section(report),
         '<section id="glossary"><h2>Words used on this page</h2><dl class="gloss">'
         + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in _GLOSSARY) + "</dl></section>",
