@@ -6,9 +6,11 @@ Data: the committed simulated rig ``bags/insertion_40`` (40 trials, views view_0
 Prints
   1. the time per tree: 100-tree forests on one 10-fold training part (36 images) of every view;
   2. the full evaluation of the goal: 20 views x 40 trials, 10-fold CV (one repeat of 10 folds,
-     i.e. every trial predicted once; 20 x 10 x 100 = 20 000 trees), measured through
-     ``evaluation.cross_val_view_predictions`` (the generic estimator loop) unless ``--views`` reduces
-     it, then projected linearly to 20 views; the goal is < 10 min on this 2-core machine;
+     i.e. every trial predicted once; 20 x 10 x 100 outer trees + 20 x 100 on all trials), measured
+     through ``evaluation.evaluate_static`` + ``evaluate_active`` with ``detector="forest"`` (what
+     ``viewsel evaluate --detector forest`` runs: per-view CV, nested static and nested active
+     selection) unless ``--views`` reduces it, then projected linearly to 20 views; the goal is
+     < 10 min on this 2-core machine;
   3. whether parallelism pays on 2 cores: threads (``n_jobs=2`` of the CV loop) and two joblib
      processes (one half of the views each) on the same views;
   4. the patch-feature comparison on the same paired splits: region-averaged backbone activations
@@ -32,7 +34,8 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from viewsel_ros.evaluation import cross_val_view_predictions, make_splits, view_scores
+from viewsel_ros.evaluation import (cross_val_view_predictions, evaluate_active, evaluate_static, make_splits,
+                                    view_scores)
 from viewsel_ros.forest import DiscriminativeForest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -156,19 +159,34 @@ def main() -> None:
     print(f"   run time (numpy only), one image: predict_proba {1000 * t_pred:.1f} ms, heat map "
           f"{1000 * t_heat:.1f} ms; stored arrays {size / 2**20:.2f} MB per view")
 
-    # 2. the full evaluation, measured (or reduced and projected)
+    # 2. the full evaluation through the package's protocol (what `viewsel evaluate --detector forest`
+    #    runs): per-view 10-fold CV, the nested static selection (out-of-bag view choice inside each
+    #    outer training part, no extra fits) and the nested active selection (the SVM IOV on pooled
+    #    features with forest OCVs, from the same outer forests, plus the forests on all trials)
     nv = min(args.views, n)
-    acc, dt = cv_forest(fm[:, :nv], labels, splits)
-    trees = nv * len(splits) * 100
+    X = fm[:, :nv].reshape(m, nv, -1)
+    pooled = np.ascontiguousarray(fm[:, :nv].mean(axis=(3, 4)))
+    vnames = views[:nv]
+    t0 = time.perf_counter()
+    st = evaluate_static(X, labels, vnames, splits, detector="forest", seed=0)
+    t_static = time.perf_counter() - t0
+    act = evaluate_active(X, labels, vnames, splits, detector="forest", X_iov=pooled, static_result=st,
+                          forest_outputs=st["_outputs"], seed=0)
+    dt = time.perf_counter() - t0
+    acc = np.array([st["per_view"][v]["accuracy"] for v in vnames])
+    trees = (nv * len(splits) + nv) * 100
     proj = dt * 20 / nv
-    print(f"\n2. full evaluation: {nv} views x {m} trials, 10-fold CV (1 repeat of 10 folds), 100 trees: "
-          f"{trees} trees in {dt:.1f} s measured = {1000 * dt / trees:.1f} ms per tree incl. prediction; "
+    print(f"\n2. full evaluation through evaluation.evaluate_static + evaluate_active: {nv} views x {m} trials, "
+          f"10-fold CV (1 repeat of 10 folds), 100 trees: {trees} trees ({nv} x 10 folds + {nv} on all trials) in "
+          f"{dt:.1f} s (per-view CV and nested static {t_static:.1f} s, nested active {dt - t_static:.1f} s); "
           f"{'measured' if nv == 20 else 'projected to 20 views'}: {proj:.0f} s = {proj / 60:.1f} min (goal < 10 min)")
     print(f"   forest 10-fold accuracy per view: {' '.join(f'{a:.2f}' for a in acc)}")
-    print(f"   mean over views {acc.mean():.3f}, best {views[int(np.argmax(acc))]} {acc.max():.3f}")
+    print(f"   mean over views {acc.mean():.3f}, best {st['best_view']} {acc.max():.3f}; static (nested, out-of-bag "
+          f"choice) {st['static']['accuracy']:.3f}; active (nested) {act['accuracy']:.3f}; oracle "
+          f"{act['oracle_accuracy']:.3f} (one repeat: +-5 points)")
     if nv == 20 and n == 20:
-        print("   (a 10 x 10 repeated CV, as the paper's Table II, is 10x this: "
-              f"{10 * proj / 60:.0f} min; the nested static selection reuses these fits)")
+        print("   (a 10 x 10 repeated CV, as the paper's Table II, grows 10x as many outer forests: "
+              f"about {10 * proj / 60:.0f} min)")
 
     if args.figure is not None:
         from viewsel_ros.heatmap import backbone_box, overlay, write_png

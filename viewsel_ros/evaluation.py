@@ -123,7 +123,7 @@ def make_splits(y: Any, folds: int = 10, repeats: int = 10, seed: int = 0) -> li
         few = ", ".join(f"class {str(classes[c])!r} has {counts[c]} trial{'s' if counts[c] != 1 else ''}"
                         for c in np.flatnonzero(counts < folds))
         fix = (f"use --folds {smallest} (the largest valid), or record more trials" if smallest >= 2 else
-               f"record at least 2 trials of every class (then --folds 2 works)")
+               "record at least 2 trials of every class (then --folds 2 works)")
         raise DataError("labels", f"{few}: fewer than the {folds} folds (every fold must test every class)", fix)
     rskf = RepeatedStratifiedKFold(n_splits=int(folds), n_repeats=int(repeats), random_state=int(seed))
     return [(tr.astype(np.intp), te.astype(np.intp)) for tr, te in rskf.split(np.zeros((labels.size, 1)), y_idx)]
