@@ -48,3 +48,7 @@
     # subscription also receives from reliable publishers. Read only.
     camera_reliability: best_effort   # best_effort | reliable
     camera_depth: 5                   # also the number of images kept per camera topic
+
+    # Forest bundles: publish the heat map of the OCV image (sensor_msgs/msg/Image, rgb8) on `heatmap`
+    # after each verdict. Ignored for an SVM bundle (no heat maps, no such topic). Can be changed at runtime.
+    publish_heatmap: true

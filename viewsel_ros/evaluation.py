@@ -34,6 +34,17 @@ Nested estimate of active selection (:func:`evaluate_active`)
     training part. The oracle counts a trial as right when any view's outer out-of-fold detector
     is right on it (an upper bound no selector can beat). :func:`fit_active` is the same procedure
     on all trials (the model a bundle stores).
+
+The discriminative forest (``detector="forest"``)
+    Scored on the same outer splits as the SVM (its forest of outer fold f seeded
+    :func:`forest_fold_seed`), but without inner folds: inside each outer training part, the view
+    of the nested static estimate is the one with the best out-of-bag accuracy, and the active
+    selector's correctness labels, static order and fallback probabilities are the forests'
+    out-of-bag outputs (the trees that did not see a training trial judge it; a trial inside every
+    bootstrap sample gets the forest's in-sample output and is counted in ``oob_filled``). An inner
+    CV would grow ten times as many forests; out-of-bag estimates are the forest's own honest
+    held-out estimate. The IOV classifier stays the selector's linear SVM, on ``X_iov`` (pooled CNN
+    features), so the active forest is the paper's SVM-on-CNN IOV with forest OCVs.
 """
 
 from __future__ import annotations
@@ -64,6 +75,7 @@ __all__ = [
     "evaluate_active",
     "evaluate_static",
     "fit_active",
+    "forest_fold_seed",
     "make_splits",
     "view_scores",
 ]

@@ -2,8 +2,8 @@
 
 The glue the CLI calls; it knows no ROS and no argument parsing. Each step is a core module:
 ``bags.TrialReader`` (recording contract), ``features.FeatureExtractor`` (CNN, cache),
-``dataset.build_dataset``, ``evaluation`` (R×k CV, nested static selection), ``detectors``
-(final per-view detectors) and ``bundle.Bundle``.
+``dataset.build_dataset``, ``evaluation`` (R×k CV, nested static selection), ``detectors`` and
+``forest`` (final per-view detectors), ``alignment`` (opt-in image registration) and ``bundle.Bundle``.
 """
 
 from __future__ import annotations

@@ -24,7 +24,10 @@ publishes its pose) or ``fallback``.
 Messages (:attr:`Verdict.message`, what a task executive reads in the ``verify`` service answer):
 ``<outcome> iov=<v> ocv=<v> confidence=<c>``, ``abstain: iov=<v> ocv=<v> confidence=<c> (<reason>)``
 or ``stale: <reason>``; ``<v>`` is ``-`` for none (static mode has no IOV) and ``<c>`` has three
-decimals.
+decimals. When a classified view's image raised a warning (:attr:`Verdict.warning`, e.g. the live
+image did not align to the model's stored reference) the outcome and abstain messages end with
+`` warning: <text>``; the outcome and level are unchanged (the detector still judged the image),
+but the warning is never dropped.
 """
 
 from __future__ import annotations
@@ -88,6 +91,9 @@ class Verdict:
     model_ms: float = 0.0
     #: further key/values the caller adds (e.g. the stamp of each image used)
     extra: dict[str, str] = field(default_factory=dict)
+    #: the classified views' warnings joined with ``; `` (``Outcome.warning``: e.g. a live image
+    #: that did not align to the stored reference); "" when none
+    warning: str = ""
 
     @property
     def message(self) -> str:
@@ -96,9 +102,10 @@ class Verdict:
         tail = f"iov={self.iov or '-'} ocv={self.ocv or '-'} confidence={self.confidence:.3f}"
         if self.level == STALE:
             return f"stale: {self.reason}"
+        note = f" warning: {self.warning}" if self.warning else ""
         if self.level == WARN:
-            return f"abstain: {tail} ({self.reason})"
-        return f"{self.outcome} {tail}"
+            return f"abstain: {tail} ({self.reason}){note}"
+        return f"{self.outcome} {tail}{note}"
 
     @property
     def status_message(self) -> str:
@@ -118,6 +125,8 @@ class Verdict:
             out["reason"] = self.reason
         if self.faults:
             out["faults"] = "; ".join(self.faults)
+        if self.warning:
+            out["warning"] = self.warning
         for k, v in self.extra.items():
             out.setdefault(k, v)
         return out
@@ -207,4 +216,4 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
                    mode=used_mode, iov=iov or "", ocv=outcomes[0].view, views_used=[o.view for o in outcomes],
                    ranking=ranked, probabilities=dict(fused.probabilities),
                    latency_ms=1000 * (time.perf_counter() - t0), reason=reason, faults=faults,
-                   model_ms=1000 * model_s)
+                   model_ms=1000 * model_s, warning=str(getattr(fused, "warning", "") or ""))

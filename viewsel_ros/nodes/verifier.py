@@ -25,16 +25,29 @@ Contract (names are relative, so a namespace or ``-r`` remapping moves them):
   waiting for pose answers and fresh images; ``model_ms`` = the part spent in the model;
   ``cnn_images`` = images through the CNN; ``stamp_<view>`` = the header stamp, ns, of the image
   used for that view; ``queued_ms``, for a trigger that was queued, the time it waited for the
-  previous verification, part of ``latency_ms``);
+  previous verification, part of ``latency_ms``; ``warning``, when a classified view's image raised
+  one, e.g. ``<view>: the image was not aligned to the training reference (<why>)``: the outcome and
+  level stand, the ``verify`` answer ends with `` warning: <text>``, the log line is a warning and
+  ``/diagnostics`` goes WARN until a verdict without one);
 * publishes ``ocv_pose`` (``geometry_msgs/msg/PoseStamped``) each time a view becomes the OCV
   candidate (before its image is asked for; again if it fails and the next one takes its place);
+* publishes ``heatmap`` (``sensor_msgs/msg/Image``, ``rgb8``, reliable, depth 1) — forest bundles
+  only (an SVM has no heat map: no publisher is created) and while ``publish_heatmap`` is true: per
+  verdict with an OCV, the forest's heat map of the OCV image for the class it predicted, drawn over
+  the pixels the detector saw (the image aligned and cut to the view's roi, so of that size:
+  ``VerifierModel.heatmap_overlay``); header = the OCV image's stamp and frame_id. Drawn after the
+  verdict is published and the ``verify`` call answered (the next verification waits for it: a few
+  ms); a drawing error is logged as a warning and counted in ``/diagnostics``
+  (``heatmap_errors``), never a failed verification;
 * publishes ``view_markers`` (``visualization_msgs/msg/MarkerArray``, transient local = latched):
   a DELETEALL, then per view with a pose an arrow coloured by its cross-validated accuracy (red
   ≤ 50 % … green 100 %) and a text label ``<view> <accuracy>``; after each verdict the IOV (blue
   sphere) and the OCV (yellow sphere) of that verdict are highlighted and named in the labels;
 * publishes ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``, 1 Hz): node health, model,
-  rig, busy/queued trial, counts, the last trial, verdict and latency, and per camera topic the
-  images received and the age of the newest;
+  rig, busy/queued trial, counts, the last trial, verdict and latency, warnings (count, the last
+  verdict's; level WARN while the last verdict carried one), for a forest bundle the heat maps
+  published and failed (with the last error), and per camera topic the images received and the age
+  of the newest;
 * serves ``verify`` (``std_srvs/srv/Trigger``): runs one verification now (trial ``verify_<n>``,
   images stamped after the call) and answers when it is done: ``success`` = level OK (the outcome
   is the success class), ``message`` = ``<outcome> iov=<v> ocv=<v> confidence=<c>``,
@@ -73,13 +86,16 @@ active+fallback, else static; ``active`` is refused for a bundle without an IOV)
 only), ``pose_timeout_s`` (10), ``image_timeout_s`` (2), ``settle_s`` (0), ``min_confidence``
 (0, in [0, 1]), ``max_views`` (fallback budget: views classified per verification; 0 = the
 bundle's), ``camera_reliability`` (``best_effort``|``reliable``, read only), ``camera_depth`` (5,
-read only). A missing or invalid model or a bad start value: the node does not start and
-``main()`` prints one line ``viewsel_ros: cannot start: ...`` and returns 1.
+read only), ``publish_heatmap`` (true; forest bundles only). A missing or invalid model or a bad
+start value: the node does not start and ``main()`` prints one line ``viewsel_ros: cannot start:
+...`` and returns 1.
 
 Threading: every callback may run in a ``SingleThreadedExecutor`` (what ``main`` uses); the
 verification is an ``async def`` coroutine that awaits rclpy futures (pose answers, images) with
 steady-clock deadline timers (``ros.wait_for``), so the executor keeps receiving images meanwhile.
-Inference (~10 ms per image) runs in the executor thread.
+Inference (~10 ms per image) runs in the executor thread. The heat map is a task of the executor
+created after the verdict is published; the verification counts as running until it is drawn, so the
+model is used by one verification (or its heat map) at a time, with any executor.
 """
 
 from __future__ import annotations
@@ -110,9 +126,9 @@ from ..bundle import VerifierModel
 from ..errors import ImageError
 from ..verification import ERROR, MODES, OK, STALE, WARN, AcquireFailed, Verdict, stale, verify
 from . import ros
-from .ros import (EVENT_QOS, LATCHED_QOS, Check, a_string, camera_qos, declare, image_to_rgb, integer_in,
-                  non_negative, now_ns, one_of, pose_stamped, pose_to_msg, positive, probability, sleep,
-                  stamp_ns, validate_on_set, wait_for)
+from .ros import (EVENT_QOS, LATCHED_QOS, Check, a_string, boolean, camera_qos, declare, image_to_rgb,
+                  integer_in, non_negative, now_ns, one_of, pose_stamped, pose_to_msg, positive, probability,
+                  rgb_to_image, sleep, stamp_ns, validate_on_set, wait_for)
 
 NODE_NAME = "viewsel_verifier"
 IMAGE_TYPES = ("raw", "compressed")
@@ -122,6 +138,8 @@ SERVICE_GRACE_S = 1.0
 LEVELS = {OK: DiagnosticStatus.OK, ERROR: DiagnosticStatus.ERROR, WARN: DiagnosticStatus.WARN,
           STALE: DiagnosticStatus.STALE}
 DIAGNOSTICS_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+#: the heat map image: reliable (matches reliable and best-effort viewers), one image deep
+HEATMAP_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @dataclass
@@ -158,6 +176,9 @@ class _Record:
     wait_s: float = 0.0
     stamps: dict[str, int] = field(default_factory=dict)
     service_missing: str = ""
+    #: per view the decoded RGB image and its header frame_id (the OCV's heat map is drawn on it)
+    images: dict[str, Any] = field(default_factory=dict)
+    frames: dict[str, str] = field(default_factory=dict)
 
 
 class VerifierNode(Node):
@@ -208,6 +229,7 @@ class VerifierNode(Node):
             "settle_s": non_negative,
             "min_confidence": probability,
             "max_views": integer_in(0, n_views),
+            "publish_heatmap": boolean,
         }
         d = "default: active when the bundle has an IOV, else static"
         declare(self, "mode", self.model.default_mode,
@@ -238,6 +260,9 @@ class VerifierNode(Node):
         depth = declare(self, "camera_depth", 5, "Camera subscription queue depth (sensor-data QoS: 5), "
                         "also the number of messages kept per camera topic.",
                         read_only=True, check=integer_in(1, 1000), dynamic_typing=True)
+        declare(self, "publish_heatmap", True, "Publish the forest's heat map of the OCV image on 'heatmap' "
+                "(rgb8) after each verdict; ignored for an SVM bundle (no heat maps).",
+                check=checks["publish_heatmap"], dynamic_typing=True)
         validate_on_set(self, checks)
 
         self.moving = bool(camera_topic.strip())
@@ -274,6 +299,9 @@ class VerifierNode(Node):
         self._ocv_pub = self.create_publisher(PoseStamped, "ocv_pose", EVENT_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, "view_markers", LATCHED_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS)
+        # only a forest explains itself with a heat map: for an SVM bundle there is no such topic
+        self._heatmap_pub = (self.create_publisher(Image, "heatmap", HEATMAP_QOS) if self.model.has_heatmaps
+                             else None)
         self._trigger_sub = self.create_subscription(Header, "task_done", self._on_task_done, EVENT_QOS,
                                                      callback_group=self._trigger_group)
         self._verify_srv = self.create_service(Trigger, "verify", self._on_verify,
@@ -287,7 +315,8 @@ class VerifierNode(Node):
         self._counter = 0
         self.stats: dict[str, Any] = {"verifications": 0, "stale": 0, "rejected": 0, "last_trial": "",
                                       "last_level": "", "last_message": "", "last_latency_ms": 0.0,
-                                      "last_wait_ms": 0.0}
+                                      "last_wait_ms": 0.0, "warnings": 0, "last_warning": "", "heatmaps": 0,
+                                      "heatmap_errors": 0, "last_heatmap_error": ""}
         self.last_verdict: Verdict | None = None
         self._publish_markers(None)
         rig = (f"moving camera on {self._cameras[topics[0]].topic} via {self._pose_client.service_name}"
@@ -408,6 +437,8 @@ class VerifierNode(Node):
         except ImageError as exc:
             raise AcquireFailed(f"undecodable image on {cam.topic}: {exc.problem}") from None
         rec.stamps[view] = stamp
+        rec.images[view] = rgb
+        rec.frames[view] = str(msg.header.frame_id)
         return rgb
 
     async def _move_camera(self, view: str, s: _Settings, rec: _Record) -> int:
@@ -498,9 +529,11 @@ class VerifierNode(Node):
             tq = time.perf_counter()
             await gate  # the running verification hands over to this one when it ends
             queued_s = time.perf_counter() - tq
+        handed_over = False
         try:
+            rec: _Record | None = None
             try:
-                verdict = await self._verify_now(trial, trigger_ns, t0)
+                verdict, rec = await self._verify_now(trial, trigger_ns, t0)
                 if gate is not None:
                     verdict.extra["queued_ms"] = f"{1000 * queued_s:.1f}"
             except Exception as exc:  # never let a verification take the executor down
@@ -511,17 +544,26 @@ class VerifierNode(Node):
                 self._publish_verdict(verdict)
             except Exception:  # e.g. the context is shutting down: say so, do not crash the executor
                 self.get_logger().error(f"trial {trial}: verdict not published\n{traceback.format_exc()}")
+            try:
+                handed_over = self._schedule_heatmap(verdict, rec)
+            except Exception:  # a courtesy output: the verdict is out, the node goes on
+                self.get_logger().warning(f"trial {trial}: heatmap not scheduled\n{traceback.format_exc()}")
         finally:
-            with self._lock:
-                nxt, self._gate = self._gate, None
-                self._active, self._queued = self._queued, None
-            if nxt is not None:
-                nxt.set_result(None)
-                if self.executor is not None:
-                    self.executor.wake()
+            if not handed_over:
+                self._release()
         return verdict
 
-    async def _verify_now(self, trial: str, trigger_ns: int, t0: float) -> Verdict:
+    def _release(self) -> None:
+        """End the running verification: the queued one (if any) runs next."""
+        with self._lock:
+            nxt, self._gate = self._gate, None
+            self._active, self._queued = self._queued, None
+        if nxt is not None:
+            nxt.set_result(None)
+            if self.executor is not None:
+                self.executor.wake()
+
+    async def _verify_now(self, trial: str, trigger_ns: int, t0: float) -> tuple[Verdict, _Record]:
         s = self._settings()
         rec = _Record()
         extractor = getattr(self.model, "extractor", None)
@@ -538,7 +580,61 @@ class VerifierNode(Node):
             verdict.extra["cnn_images"] = str(extractor.forward_images_ - cnn0)
         for view, ns in rec.stamps.items():
             verdict.extra[f"stamp_{view}"] = str(ns)
-        return verdict
+        return verdict, rec
+
+    # ------------------------------------------------------------------ heat map
+    def _schedule_heatmap(self, verdict: Verdict, rec: _Record | None) -> bool:
+        """Draw and publish the OCV's heat map after this callback (a task of the executor), so the
+        verdict and the ``verify`` answer go out first. Returns True when a task was created: it
+        then ends the verification (:meth:`_release`) when it is done, so the model is never used
+        by two verifications at once and a queued one waits for the drawing (a few ms)."""
+        if (self._heatmap_pub is None or rec is None or verdict.level == STALE or not verdict.ocv
+                or verdict.ocv not in rec.images):
+            return False
+        try:
+            if not bool(self.get_parameter("publish_heatmap").value):
+                return False
+        except Exception:  # the node is being destroyed
+            return False
+        job = (verdict.trial, verdict.ocv, rec.images[verdict.ocv], rec.stamps.get(verdict.ocv, 0),
+               rec.frames.get(verdict.ocv, ""))
+        executor = self.executor
+        if executor is None:  # not spun by an executor (cannot happen inside a callback): draw now
+            self._publish_heatmap(*job)
+            return False
+        try:
+            executor.create_task(self._heatmap_task, *job)
+        except Exception as exc:  # an executor shutting down: draw now rather than lose the slot
+            self.get_logger().warning(f"trial {verdict.trial}: heatmap not scheduled ({exc}); drawing it now")
+            self._publish_heatmap(*job)
+            return False
+        return True
+
+    def _heatmap_task(self, trial: str, view: str, image: Any, stamp: int, frame_id: str) -> None:
+        try:
+            self._publish_heatmap(trial, view, image, stamp, frame_id)
+        finally:
+            self._release()
+
+    def _publish_heatmap(self, trial: str, view: str, image: Any, stamp: int, frame_id: str) -> None:
+        """Publish ``view``'s heat map of ``image`` on ``heatmap``; never raises (a failure is
+        logged and counted: the verdict is already out)."""
+        pub = self._heatmap_pub
+        if pub is None:
+            return
+        try:
+            # the OCV is usually the last image classified: its features are cached (no CNN pass)
+            rgb = self.model.heatmap_overlay(view, image)
+            pub.publish(rgb_to_image(rgb, stamp, frame_id))
+        except Exception as exc:  # a courtesy output: never fail or crash a verification for it
+            problem = f"{type(exc).__name__}: {exc}"
+            with self._lock:
+                self.stats["heatmap_errors"] += 1
+                self.stats["last_heatmap_error"] = f"trial {trial}: {problem}"
+            self.get_logger().warning(f"trial {trial}: heatmap of {view} not published: {problem}")
+            return
+        with self._lock:
+            self.stats["heatmaps"] += 1
 
     # ------------------------------------------------------------------ output
     def _publish_verdict(self, verdict: Verdict, record: bool = True) -> None:
@@ -554,14 +650,16 @@ class VerifierNode(Node):
             self.last_verdict = verdict
             self.stats["verifications"] += 1
             self.stats["stale"] += verdict.level == STALE
+            self.stats["warnings"] += bool(verdict.warning)
             self.stats.update(last_trial=verdict.trial, last_level=verdict.level, last_message=verdict.message,
-                              last_latency_ms=verdict.latency_ms, last_wait_ms=verdict.wait_ms)
+                              last_latency_ms=verdict.latency_ms, last_wait_ms=verdict.wait_ms,
+                              last_warning=verdict.warning)
         if verdict.level != STALE:
             self._publish_markers(verdict)
         line = (f"trial {verdict.trial}: {verdict.message} ({verdict.latency_ms:.0f} ms, "
                 f"waiting {verdict.wait_ms:.0f} ms, views {','.join(verdict.views_used) or '-'})")
         # (rclpy refuses one call site logging at different severities: two call sites)
-        if verdict.level in (STALE, WARN):
+        if verdict.level in (STALE, WARN) or verdict.warning:
             self.get_logger().warning(line)
         else:
             self.get_logger().info(line)
@@ -613,13 +711,20 @@ class VerifierNode(Node):
         message = f"busy with trial {active}" if active else "ready"
         if stats["last_level"] == STALE:
             level, message = DiagnosticStatus.WARN, f"last verification could not verify: {stats['last_message']}"
+        elif stats["last_warning"]:
+            level, message = DiagnosticStatus.WARN, f"last verdict carried a warning: {stats['last_warning']}"
         values = {"model_dir": self.model_dir, "bundle_mode": self.model.mode, "iov": self.model.iov or "",
                   "mode": str(self.get_parameter("mode").value), "views": ",".join(self.model.views),
                   "rig": "moving" if self.moving else "fixed", "busy_with": active or "", "queued": queued or "",
                   "verifications": str(stats["verifications"]), "stale": str(stats["stale"]),
                   "rejected": str(stats["rejected"]), "last_trial": stats["last_trial"],
                   "last_verdict": stats["last_message"], "last_latency_ms": f"{stats['last_latency_ms']:.1f}",
-                  "last_wait_ms": f"{stats['last_wait_ms']:.1f}"}
+                  "last_wait_ms": f"{stats['last_wait_ms']:.1f}", "warnings": str(stats["warnings"]),
+                  "last_warning": stats["last_warning"]}
+        if self._heatmap_pub is not None:
+            values.update(publish_heatmap=str(bool(self.get_parameter("publish_heatmap").value)).lower(),
+                          heatmaps=str(stats["heatmaps"]), heatmap_errors=str(stats["heatmap_errors"]),
+                          last_heatmap_error=stats["last_heatmap_error"])
         now = time.monotonic()
         for cam in self._cameras.values():
             with cam.lock:
