@@ -171,14 +171,19 @@ def _load(args: argparse.Namespace, kinds: list[str]):
                               progress=bar)
     finally:
         bar.close()
-    for w in loaded.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    for trial, reason in loaded.dropped:
-        print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
+    _print_reader_problems(loaded.warnings, loaded.dropped)
     ds = loaded.dataset
     print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
           f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN)", file=sys.stderr)
     return loaded
+
+
+def _print_reader_problems(warnings: list[str], dropped: list[tuple[str, str]]) -> None:
+    """What the bag reader warned about and which trials it dropped, on stderr."""
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for trial, reason in dropped:
+        print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
 
 
 def _forest_params(args: argparse.Namespace) -> dict | None:
@@ -330,10 +335,7 @@ def cmd_heatmap(args: argparse.Namespace) -> int:
                                  total=total, progress=bar)
     finally:
         bar.close()
-    for w in reader.warnings:
-        print(f"warning: {w}", file=sys.stderr)
-    for trial, reason in reader.dropped:
-        print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
+    _print_reader_problems(reader.warnings, reader.dropped)
     for v in summary.views:
         print(f"  {v:<24} forest right on {summary.correct[v]}/{summary.trials} of these trials   "
               f"colour scale 0 .. {summary.vmax[v]:.3g}")
