@@ -17,7 +17,7 @@ Patch features: region-averaged backbone activations (chosen)
     integral image). The alternative the issue names, HOG on the pixels of the same rectangles, was
     measured on the same data and splits by ``bench/bench_forest.py`` (``bags/insertion_40``, 20
     views x 40 trials, 10-fold CV; HOG maps with 36 values per 32x32 cell of the same 224x224
-    network input, the same forest): mean accuracy over the views 0.805 with the activations vs
+    network input, the same forest): mean accuracy over the views 0.814 with the activations vs
     0.745 with HOG (best view 0.925 vs 0.950; the SVM on pooled activations: 0.730 / 0.925), and
     HOG costs 5.3 ms more per image while the activations cost nothing extra: the verifier has
     the map from the backbone anyway. So the activations are the forest's features.

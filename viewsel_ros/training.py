@@ -220,7 +220,7 @@ def _heatmap_entry(loaded: Loaded, static: dict[str, Any], views_order: Sequence
     if not views:
         return None
     return {"detector": "forest", "grid_size": int(loaded.backbone.spec.fmap_size), "vmax": vmax,
-            "note": "out-of-fold: each map comes from the forest of the first repeat's fold that did not "
+            "note": "Out-of-fold: each map comes from the forest of the first repeat's fold that did not "
                     "train on that trial",
             "views": views}
 
