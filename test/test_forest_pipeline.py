@@ -202,10 +202,19 @@ def test_bad_forest_options_give_one_line_errors(rig, tmp_path, capsys, argv, ne
     assert not (tmp_path / "r.json").exists()
 
 
-def test_train_refuses_two_detectors(rig, tmp_path, capsys):
-    code = main(["train", *_common(rig), "--detector", "all", "--out", str(tmp_path / "m")])
-    assert code == 2 and "train fits one detector" in capsys.readouterr().err
-    assert not (tmp_path / "m").exists()
+def test_train_all_keeps_the_detector_with_the_better_nested_figure(rig, tmp_path, capsys):
+    from viewsel_ros.training import mode_accuracy
+
+    out, rep = tmp_path / "m", tmp_path / "r.json"
+    assert main(["train", *_common(rig), "--detector", "all", "--out", str(out), "--report", str(rep)]) == 0
+    report = json.loads(rep.read_text())
+    scores = {d: mode_accuracy(report, d)[0] for d in ("svm", "forest")}
+    kept = "forest" if scores["forest"] > scores["svm"] else "svm"
+    b = Bundle.load(out)
+    assert b.detector["type"] == kept and b.training["mode"]["detector"] == kept
+    reason = b.training["mode"]["detector_reason"]
+    assert reason.startswith(f"{kept}: {100 * scores[kept]:.1f} % nested")
+    assert f"detector kept: {reason}" in capsys.readouterr().out
 
 
 # ----------------------------------------------------------------------------- alignment

@@ -102,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
     p.add_argument("--features", default="pooled", help="feature kind: pooled or pyramid (default pooled)")
     p.add_argument("--detector", default="svm",
-                   help="per-view detector: svm (linear SVM on pooled CNN features) or forest (discriminative "
-                        "random forest on the CNN's feature map; heat maps) (default svm)")
+                   help="per-view detector: svm (linear SVM on pooled CNN features), forest (discriminative "
+                        "random forest on the CNN's feature map; heat maps), or all (both evaluated on the same "
+                        "splits, the better kept) (default svm)")
     p.add_argument("--report", metavar="FILE.json", help="also write the CV report")
 
     p = sub.add_parser("evaluate", help="cross-validate every view and the selection procedure")
@@ -240,6 +241,8 @@ def summarize_report(report: dict) -> str:
     mode = report.get("mode")
     if mode:
         lines.append(f"mode chosen: {mode['chosen']} (budget {mode['budget']}): {mode['reason']}")
+        if mode.get("detector_reason"):
+            lines.append(f"detector kept: {mode['detector_reason']}")
     for kind, per_det in report.get("features_compared", {}).items():
         for det, f in per_det.items():
             lines.append(f"  features {kind:<8} {det}: best view {f['best_view']} {100 * f['best_view_accuracy']:.1f} %, "
@@ -291,15 +294,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     if len(kinds) != 1:
         raise ConfigError("--features", "train takes one feature kind", "pass --features pooled or --features pyramid")
     detectors = detector_names(args.detector)
-    if len(detectors) != 1:
-        raise ConfigError("--detector", f"train fits one detector, got {detectors}",
-                          "pass --detector svm or --detector forest (evaluate compares several)")
     loaded = _load(args, list(kinds_for(detectors, kinds)))
     _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
         path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
-                             detector=detectors[0], force=args.force, active=not args.static_only,
+                             detector=",".join(detectors), force=args.force, active=not args.static_only,
                              max_views=args.max_views, forest_params=_forest_params(args), progress=bar)
     finally:
         bar.close()

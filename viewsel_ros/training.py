@@ -319,26 +319,57 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     return report
 
 
+def mode_accuracy(report: dict[str, Any], det: str) -> tuple[float, dict[str, Any]]:
+    """The nested accuracy of the mode ``det``'s figures support, and that mode (report ``mode`` form)."""
+    act = report.get("active", {}).get(det)
+    static = float(report["detectors"][det]["static"]["accuracy"])
+    if not act:
+        return static, {"chosen": "static", "budget": 1, "detector": det,
+                        "reason": report.get("mode", {}).get("reason", "active selection not evaluated")}
+    m = act["mode"]
+    acc = {"static": static, "active": float(act["accuracy"])}.get(m["mode"])
+    if acc is None:
+        acc = float(act["fallback"][str(m["budget"])])
+    return acc, {"chosen": m["mode"], "budget": int(m["budget"]), "reason": m["reason"], "detector": det}
+
+
+def choose_detector(report: dict[str, Any]) -> str:
+    """With several detectors evaluated, the one whose chosen mode has the highest nested accuracy
+    (ties: the first, the SVM before the forest); sets ``report["mode"]`` to that detector's mode
+    and, with several, says why under ``report["mode"]["detector_reason"]``."""
+    dets = list(report["detectors"])
+    scored = [(mode_accuracy(report, d), d) for d in dets]
+    (best_acc, mode), best = max(scored, key=lambda t: (t[0][0], -dets.index(t[1])))
+    if len(dets) > 1:
+        others = ", ".join(f"{d} {100 * a:.1f} % ({m['chosen']}, budget {m['budget']})"
+                           for (a, m), d in scored if d != best)
+        mode["detector_reason"] = (f"{best}: {100 * best_acc:.1f} % nested ({mode['chosen']}, budget "
+                                   f"{mode['budget']}) vs {others}, on the same paired splits")
+    report["mode"] = mode
+    return best
+
+
 def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10, seed: int = 0,
           detector: str = "svm", force: bool = False, active: bool = True, max_views: int = DEFAULT_MAX_VIEWS,
           forest_params: dict[str, Any] | None = None, progress: Progress | None = None) -> tuple[Path, dict]:
     """Evaluate (for the CV figures and the static ranking), fit every view's detector on all
-    trials, and write the bundle. Returns the bundle path and the report."""
+    trials, and write the bundle. Returns the bundle path and the report.
+
+    ``detector`` may name several (``"all"``, ``"svm,forest"``): all are evaluated on the same
+    paired splits and the bundle keeps the one whose chosen mode has the highest nested accuracy
+    (:func:`choose_detector`; the reason is in the manifest's ``training.mode``)."""
     from .bundle import Bundle
     from .detectors import SVMDetector
     from .evaluation import _forest_settings
 
     names = detector_names(detector)
-    if len(names) != 1:
-        raise ConfigError("--detector", f"train fits one detector, got {names}",
-                          f"one of {', '.join(DETECTORS)} (evaluate compares several)")
-    detector = names[0]
     vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES]
     kind = vector[0] if vector else FOREST_FEATURES
     models: dict[str, Any] = {}
-    report = evaluate(loaded, folds=folds, repeats=repeats, seed=seed, detectors=[detector], kinds=vector or None,
+    report = evaluate(loaded, folds=folds, repeats=repeats, seed=seed, detectors=names, kinds=vector or None,
                       active=active, max_views=max_views, forest_params=forest_params, models=models,
                       progress=progress)
+    detector = choose_detector(report)
     ds = loaded.dataset
     det_report = report["detectors"][detector]
     fitted = models.get("active", {}).get(detector)
