@@ -263,7 +263,7 @@ def test_train_with_alignment_stores_it_and_reports_every_failure(tmp_path, caps
     out = tmp_path / "model"
     report_path = tmp_path / "report.json"
     code = main(["train", str(tmp_path / "bag"), "--views", str(tmp_path / "views.yaml"), "--out", str(out),
-                 "--detector", "forest", "--trees", "4", "--folds", "3", "--repeats", "1", "--static-only",
+                 "--detector", "forest", "--trees", "4", "--folds", "3", "--repeats", "1",
                  "--align", "translation", "--no-cache", "--report", str(report_path)])
     err = capsys.readouterr().err
     assert code == 0, err
@@ -307,3 +307,38 @@ def test_alignment_with_roi_is_refused(tmp_path, capsys):
     assert code == 2 and "views ['view_00'] have a roi" in err and "--align" in err
     with pytest.raises(ConfigError, match="align_trials"):
         load_dataset(LoadOptions(bags=[tmp_path / "bag"], align="translation", align_trials=1))
+
+
+def test_an_iov_image_that_does_not_align_is_said_in_the_verdict(tmp_path):
+    """A forest bundle with an active selector (SVM IOV) whose IOV view has an alignment its live
+    image cannot match: the verification goes on, and the verdict says so once."""
+    import asyncio
+    import sys
+
+    from viewsel_ros.alignment import ViewAlignment
+    from viewsel_ros.verification import verify
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from forestbundle import make_forest_bundle
+
+    fb = make_forest_bundle(tmp_path / "fb", trials=16, n_estimators=8)
+    ds = fb["loaded"].dataset
+    sel, _ = fit_active(ds.X("fmap"), ds.labels, X_iov=ds.X("pooled"), detector="forest",
+                        params={"n_estimators": 8}, seed=5)
+    assert not sel.context_free_, "the drawn rig's occluders make the views' correctness depend on the trial"
+    b = Bundle.load(fb["bundle"])
+    iov = b.views.names[sel.iov_]
+    trials = read_trials(fb["bag"], fb["config"])
+    H, W = trials[0].images[iov].shape[:2]
+    b.active = sel.to_arrays()
+    b.selection.update(mode="active", iov=iov, iov_features="pooled")
+    b.alignments = {iov: ViewAlignment(np.full((H, W), 128, np.uint8), (0, 0, W, H)).to_arrays()}
+    model = VerifierModel(Bundle.load(b.save(tmp_path / "active_aligned")))
+    assert model.iov == iov
+
+    async def acquire(view):
+        return trials[0].images[view]
+
+    verdict = asyncio.run(verify(model, acquire, trial="x", mode="active"))
+    assert verdict.iov == iov and verdict.outcome in ds.classes
+    assert verdict.warning.count(f"{iov}: the image was not aligned to the training reference") == 1, verdict.warning

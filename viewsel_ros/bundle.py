@@ -363,6 +363,8 @@ class VerifierModel:
         self._names = b.views.names
         self.fusion = self._active.fusion if self._active is not None else "logsum"
         self._last: tuple[tuple, dict[str, np.ndarray], np.ndarray, str] | None = None
+        #: the alignment warning of the IOV image of the last :meth:`rank_views` ("" when none)
+        self.last_rank_warning = ""
 
     @property
     def mode(self) -> str:
@@ -501,8 +503,10 @@ class VerifierModel:
     def rank_views(self, iov_image: np.ndarray | None = None) -> list[RankedView]:
         """Views best first: by the active selector's scores on the IOV image when given (and the
         bundle has one), else by cross-validated accuracy (no image needed)."""
+        self.last_rank_warning = ""
         if iov_image is not None and self._active is not None and self.iov is not None:
-            x = self.features(self.iov, iov_image, kind=self.iov_kind)
+            feats, _, self.last_rank_warning = self._prepared(self.iov, iov_image)
+            x = feats[self.iov_kind][0]
             scores = self._active.scores(x)
             order = self._active.rank(x)
             return [RankedView(self._names[int(i)], float(scores[int(i)])) for i in order]

@@ -177,6 +177,8 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
             iov = None  # no context image: rank statically and say so
     tm = time.perf_counter()
     ranked = [r.view for r in model.rank_views(iov_image)]
+    # the IOV image may itself have failed to align (its warning is not in any classified outcome)
+    rank_warning = str(getattr(model, "last_rank_warning", "") or "") if iov_image is not None else ""
     model_s = time.perf_counter() - tm
     outcomes: list[Any] = []
     for view in ranked:
@@ -212,8 +214,10 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
     if fused.confidence < min_confidence:
         level = WARN
         reason = f"confidence {fused.confidence:.3f} < min_confidence {min_confidence:.3f} after {len(outcomes)} view(s)"
+    # each warning once: the IOV image's (ranking) and the classified images' (an IOV that is also the OCV has one)
+    warnings = [w for text in (rank_warning, str(getattr(fused, "warning", "") or "")) for w in text.split("; ") if w]
     return Verdict(trial=trial, level=level, outcome=fused.outcome, confidence=float(fused.confidence),
                    mode=used_mode, iov=iov or "", ocv=outcomes[0].view, views_used=[o.view for o in outcomes],
                    ranking=ranked, probabilities=dict(fused.probabilities),
                    latency_ms=1000 * (time.perf_counter() - t0), reason=reason, faults=faults,
-                   model_ms=1000 * model_s, warning=str(getattr(fused, "warning", "") or ""))
+                   model_ms=1000 * model_s, warning="; ".join(dict.fromkeys(warnings)))
