@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from .contract import ViewsConfig, load_labels_csv
-from .dataset import Dataset, build_dataset
+from .dataset import EXAMPLES_PER_VIEW, Dataset, build_dataset
 from .errors import ConfigError
 
 Progress = Callable[[int, int, str], None]
@@ -191,7 +191,6 @@ def kinds_for(detectors: Sequence[str], vector_kinds: Sequence[str] = (DEFAULT_F
 
 def _heatmap_entry(loaded: Loaded, static: dict[str, Any], views_order: Sequence[str]) -> dict[str, Any] | None:
     """The report's ``heatmaps``: out-of-fold forest heat maps of the example trials."""
-    from .dataset import EXAMPLES_PER_VIEW
     from .heatmap import backbone_box
 
     ds = loaded.dataset
@@ -264,7 +263,7 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     def static_of(det: str, kind: str) -> dict[str, Any]:
         return evaluate_static(X_of(det, kind), ds.labels, list(ds.views), splits, detector=det, seed=seed,
                                params=forest_params if det == "forest" else None, progress=progress,
-                               heat_trials=range(3) if det == "forest" else ())
+                               heat_trials=range(EXAMPLES_PER_VIEW) if det == "forest" else ())
 
     per_kind: dict[str, dict[str, Any]] = {}
     first = vector[0] if vector else FOREST_FEATURES
