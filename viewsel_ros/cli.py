@@ -147,6 +147,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=40, help="training trials to simulate (default 40)")
     p.add_argument("--live", type=int, default=10, help="live trials through the verifier (default 10)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--detector", default="svm",
+                   help="svm, forest (the live heat maps are saved in DIR/heatmaps/) or all (default svm)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="repeats of 10-fold CV (default 10; 2 with the forest, to stay within minutes)")
+    p.add_argument("--trees", type=int, default=None, metavar="N", help="forest trees (default 100)")
     return parser
 
 
@@ -347,7 +352,11 @@ def cmd_heatmap(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    return run_demo(Path(args.out), trials=args.trials, seed=args.seed, live_trials=args.live)
+    if args.repeats is not None and args.repeats < 1:
+        raise ConfigError("--repeats", f"must be >= 1, got {args.repeats}", "use --repeats 10")
+    forest = _forest_params(args)  # validates --trees
+    return run_demo(Path(args.out), trials=args.trials, seed=args.seed, live_trials=args.live,
+                    detector=args.detector, repeats=args.repeats, trees=forest["n_estimators"] if forest else None)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

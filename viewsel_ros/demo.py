@@ -7,6 +7,10 @@
    ``verifier`` node in this process (a private ROS context, real DDS on localhost), run N live
    trials through the rig's ``run_trial`` service and score each verdict against the true outcome;
 4. print a table (trial, truth, verdict, IOV, OCV, views, latency) and the live accuracy.
+
+``--detector forest`` trains the discriminative forest instead (2 repeats of 10-fold CV by default,
+to stay within a few minutes: the forest grows one forest per view and fold) and saves the
+verifier's live ``heatmap`` images of every verdict's OCV image in ``<out>/heatmaps/``.
 """
 
 from __future__ import annotations
@@ -33,17 +37,23 @@ class LiveRow:
     views: str
     confidence: float
     latency_ms: float
+    heatmap: str = ""
 
     @property
     def correct(self) -> bool:
         return self.verdict == self.truth
 
 
-def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10) -> int:
+def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10, detector: str = "svm",
+             repeats: int | None = None, trees: int | None = None) -> int:
     from .cli import ProgressBar, _write_json, summarize_report
     from .report import write_html
     from .sim.generate import generate, sidecar_paths
-    from .training import LoadOptions, default_cache_dir, load_dataset, train
+    from .training import LoadOptions, default_cache_dir, detector_names, kinds_for, load_dataset, train
+
+    detectors = detector_names(detector)
+    forest = "forest" in detectors
+    repeats = int(repeats) if repeats is not None else (2 if forest else 10)
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     print(f"viewsel demo: MuJoCo insertion rig, {trials} training trials × 21 views → train → "
@@ -66,16 +76,19 @@ def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10) 
         bar.close()
     print(gen.summary(), flush=True)
 
-    print("\n[2/4] features, cross-validation (static, active, fallback) and training", flush=True)
+    print(f"\n[2/4] features, cross-validation ({repeats} × 10-fold: static, active, fallback) and training "
+          f"({', '.join(detectors)})", flush=True)
     bar = ProgressBar("features")
     try:
-        loaded = load_dataset(LoadOptions(bags=[bag], views=gen.views_file, cache_dir=default_cache_dir()),
-                              progress=bar)
+        loaded = load_dataset(LoadOptions(bags=[bag], views=gen.views_file, cache_dir=default_cache_dir(),
+                                          kinds=kinds_for(detectors)), progress=bar)
     finally:
         bar.close()
     bar = ProgressBar("cross-validation")
     try:
-        model_dir, report = train(loaded, out / "model", seed=seed, force=True, progress=bar)
+        model_dir, report = train(loaded, out / "model", seed=seed, force=True, repeats=repeats,
+                                  detector=",".join(detectors),
+                                  forest_params={"n_estimators": int(trees)} if trees else None, progress=bar)
     finally:
         bar.close()
     _write_json(out / "report.json", report)
@@ -85,13 +98,18 @@ def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10) 
     print(f"bundle: {model_dir}\nreport: {out / 'report.json'}, {out / 'report.html'}", flush=True)
 
     print(f"\n[3/4] live: sim_rig + verifier, {live_trials} fresh trials (seed {seed + 1})", flush=True)
-    rows = run_live(model_dir, live_trials=live_trials, seed=seed + 1)
+    heat_dir = out / "heatmaps"
+    if heat_dir.exists():
+        shutil.rmtree(heat_dir)
+    rows = run_live(model_dir, live_trials=live_trials, seed=seed + 1, heatmap_dir=heat_dir)
 
     print("\n[4/4] results", flush=True)
     print(format_table(rows))
     n_ok = sum(r.correct for r in rows)
     print(f"\nlive accuracy: {n_ok}/{len(rows)} = {100 * n_ok / max(1, len(rows)):.0f} % "
           f"(fresh trials, a single run: with {len(rows)} trials one mistake is {100 / max(1, len(rows)):.0f} points)")
+    if any(r.heatmap for r in rows):
+        print(f"heat maps of the OCV images (the verifier's 'heatmap' topic): {heat_dir}/")
     print(f"demo finished in {time.perf_counter() - t_start:.0f} s", flush=True)
     return 0
 
@@ -106,8 +124,11 @@ def format_table(rows: list[LiveRow]) -> str:
 
 
 def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "insertion",
-             timeout_s: float = 60.0) -> list[LiveRow]:
+             timeout_s: float = 60.0, heatmap_dir: Path | None = None) -> list[LiveRow]:
     """Run ``live_trials`` simulated trials through the verifier; returns one row per trial.
+
+    With ``heatmap_dir`` and a forest bundle, the verifier's ``heatmap`` image of each verdict
+    (matched by the OCV image's stamp) is saved as ``<heatmap_dir>/<trial>_<ocv>.png``.
 
     Raises:
         ViewselError: a node cannot start, or a trial gets no verdict in ``timeout_s``.
@@ -115,6 +136,7 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
     from std_srvs.srv import Trigger
 
     from .nodes.harness import LiveHarness
@@ -141,6 +163,16 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
                 arrived.notify_all()
 
         client.create_subscription(DiagnosticStatus, "verdict", on_verdict, EVENT_QOS)
+        heatmaps: dict[int, Image] = {}
+        if heatmap_dir is not None and verifier.model.has_heatmaps:
+            def on_heatmap(msg: Image) -> None:
+                with arrived:
+                    heatmaps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
+                    arrived.notify_all()
+
+            from .nodes.verifier import HEATMAP_QOS
+
+            client.create_subscription(Image, "heatmap", on_heatmap, HEATMAP_QOS)
         run_trial = client.create_client(Trigger, "run_trial")
         if not run_trial.wait_for_service(timeout_sec=20.0):
             raise ViewselError("sim_rig", "the run_trial service did not appear", "check the sim_rig log above")
@@ -166,9 +198,26 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
                           ocv=v.get("ocv", ""), views=v.get("views_used", ""),
                           confidence=float(v.get("confidence", 0.0) or 0.0),
                           latency_ms=float(v.get("latency_ms", 0.0) or 0.0))
+            if heatmap_dir is not None and verifier.model.has_heatmaps and row.ocv:
+                row.heatmap = _save_heatmap(heatmaps, arrived, int(v.get(f"stamp_{row.ocv}", 0) or 0),
+                                            heatmap_dir / f"{trial}_{row.ocv}.png")
             rows.append(row)
             print(f"  {trial}: truth {truth:<8} verdict {row.verdict or level:<8} "
                   f"({'right' if row.correct else 'wrong'}; {row.latency_ms:.0f} ms)", flush=True)
         if h.errors:
             print("\n".join(h.errors), file=sys.stderr)
     return rows
+
+
+def _save_heatmap(heatmaps: dict, arrived: threading.Condition, stamp: int, path: Path,
+                  timeout_s: float = 10.0) -> str:
+    """Wait for the heat map stamped ``stamp`` and write it as PNG; "" if none came."""
+    from .heatmap import write_png
+    from .nodes.ros import image_to_rgb
+
+    with arrived:
+        arrived.wait_for(lambda: stamp in heatmaps, timeout=timeout_s)
+        msg = heatmaps.pop(stamp, None)
+    if msg is None:
+        return ""
+    return str(write_png(path, image_to_rgb(msg)))

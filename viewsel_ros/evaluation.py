@@ -336,6 +336,13 @@ def _forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat
         preds, decs = [], []
         extra: dict[str, Any] = {"oob": [], "proba": [], "oob_filled": 0, "heat": {}, "models": []}
         for f, (tr, te) in enumerate(folds):
+            counts = np.bincount(y_idx[tr], minlength=k)
+            if counts.min() < 2:
+                c = int(np.argmin(counts))
+                raise DataError("forest cross-validation", f"{'the trials hold' if all_data else f'the training part of fold {f} holds'} "
+                                f"{counts[c]} trial(s) of class {str(np.unique(labels)[c])!r}; the forest scores its "
+                                "splits on held-out trials and needs >= 2 of every class",
+                                "record more trials of that class, or use fewer --folds")
             seed = rs if all_data else forest_fold_seed(rs, f)
             est = DiscriminativeForest(**base, oob_score=True, random_state=seed).fit(X2[tr], labels[tr])
             oob = np.array(est.oob_decision_function_, dtype=np.float64)
