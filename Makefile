@@ -21,7 +21,7 @@ test: venv
 	$(BIN)/python -m pytest test $(PYTEST_ARGS)
 
 demo: venv
-	$(BIN)/viewsel demo
+	$(BIN)/viewsel demo $(DEMO_ARGS)
 
 bench: venv
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
