@@ -66,3 +66,15 @@ def interop_bags() -> list[Path]:
 
 def all_files(root: Path) -> Iterable[Path]:
     return sorted(p.relative_to(root) for p in root.rglob("*"))
+
+
+def drawn_rig(base: Path, *, trials: int, seed: int, per_ring: int) -> dict:
+    """A drawn-rig training bag (one ring of ``per_ring`` views + a generic one) in ``base``, its views
+    file and a feature cache directory: {base, bag, views, cache, config, states}."""
+    from viewsel_ros.sim.drawn import default_views, write_drawn_bag
+
+    views = default_views(n_rings=1, per_ring=per_ring, generic=True)
+    config, states = write_drawn_bag(base / "bag", trials=trials, seed=seed, views=views)
+    config.save(base / "views.yaml")
+    return {"base": base, "bag": base / "bag", "views": base / "views.yaml", "cache": base / "cache",
+            "config": config, "states": states}

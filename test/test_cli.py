@@ -16,7 +16,9 @@ from viewsel_ros.bags import ContractWriter
 from viewsel_ros.bundle import Bundle, VerifierModel
 from viewsel_ros.cli import main
 from viewsel_ros.errors import BundleError
-from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag
+from viewsel_ros.sim.drawn import DrawnRig, default_views
+
+from bagfactory import drawn_rig
 
 TRIALS = 30
 
@@ -24,12 +26,7 @@ TRIALS = 30
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
     """A drawn-rig training bag (6 views), its views file, and a feature cache directory."""
-    base = tmp_path_factory.mktemp("rig")
-    views = default_views(n_rings=1, per_ring=5, generic=True)
-    config, states = write_drawn_bag(base / "bag", trials=TRIALS, seed=3, views=views)
-    config.save(base / "views.yaml")
-    return {"base": base, "bag": base / "bag", "views": base / "views.yaml", "cache": base / "cache",
-            "config": config, "states": states}
+    return drawn_rig(tmp_path_factory.mktemp("rig"), trials=TRIALS, seed=3, per_ring=5)
 
 
 @pytest.fixture(scope="module")

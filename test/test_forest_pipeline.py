@@ -19,8 +19,9 @@ from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BundleError, ConfigError
 from viewsel_ros.evaluation import evaluate_static, fit_active, make_splits
 from viewsel_ros.forest import DiscriminativeForest
-from viewsel_ros.sim.drawn import default_views, write_drawn_bag
 from viewsel_ros.training import LoadOptions, load_dataset
+
+from bagfactory import drawn_rig
 
 TREES = 6
 TRIALS = 18
@@ -28,12 +29,7 @@ TRIALS = 18
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    base = tmp_path_factory.mktemp("forest_rig")
-    views = default_views(n_rings=1, per_ring=3, generic=True)
-    config, _ = write_drawn_bag(base / "bag", trials=TRIALS, seed=11, views=views)
-    config.save(base / "views.yaml")
-    return {"base": base, "bag": base / "bag", "views": base / "views.yaml", "cache": base / "cache",
-            "config": config}
+    return drawn_rig(tmp_path_factory.mktemp("forest_rig"), trials=TRIALS, seed=11, per_ring=3)
 
 
 def _common(rig) -> list[str]:
@@ -313,12 +309,10 @@ def test_an_iov_image_that_does_not_align_is_said_in_the_verdict(tmp_path):
     """A forest bundle with an active selector (SVM IOV) whose IOV view has an alignment its live
     image cannot match: the verification goes on, and the verdict says so once."""
     import asyncio
-    import sys
 
     from viewsel_ros.alignment import ViewAlignment
     from viewsel_ros.verification import verify
 
-    sys.path.insert(0, str(Path(__file__).parent))
     from forestbundle import make_forest_bundle
 
     fb = make_forest_bundle(tmp_path / "fb", trials=16, n_estimators=8)
