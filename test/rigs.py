@@ -22,9 +22,12 @@ from __future__ import annotations
 
 import array
 import math
+import os
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -300,3 +303,27 @@ def marker_subscriber(node: Node, into: list) -> Any:
 
 __all__ = ["RosHarness", "Scene", "FixedRigCamera", "MovingCamera", "Executive", "values", "wait_until",
            "marker_subscriber"]
+
+
+# ----------------------------------------------------------------------------- node subprocesses
+REPO = Path(__file__).resolve().parents[1]
+
+
+def node_env() -> dict[str, str]:
+    """The environment of a node started as a real subprocess: this process's (LD_LIBRARY_PATH and
+    conftest's ROS isolation, ROS_AUTOMATIC_DISCOVERY_RANGE and ROS_DOMAIN_ID, kept), the repo on
+    PYTHONPATH, unbuffered output (so a test can wait for a line)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def wait_for_output(proc: subprocess.Popen, text: str, timeout_s: float = 30.0) -> str:
+    """Read ``proc``'s stdout until a line holds ``text`` (or it exits, or ``timeout_s``); what was read."""
+    assert proc.stdout is not None
+    deadline = time.monotonic() + timeout_s
+    seen = ""
+    while text not in seen and time.monotonic() < deadline and proc.poll() is None:
+        seen += proc.stdout.readline()
+    return seen

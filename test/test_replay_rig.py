@@ -6,7 +6,6 @@ test_collector.py and test_soak.py.
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
@@ -37,6 +36,8 @@ from viewsel_ros.errors import BagError
 from viewsel_ros.nodes.replay_rig import ReplayRigNode, pose_distance
 from viewsel_ros.nodes.ros import EVENT_QOS, camera_qos, image_to_rgb, pose_to_msg, stamp_ns
 from viewsel_ros.sim.drawn import default_views, views_config
+
+from rigs import node_env, wait_for_output
 
 H, W = 48, 64
 REPO = Path(__file__).resolve().parents[1]
@@ -378,17 +379,10 @@ def test_bad_parameters_are_rejected_with_a_reason(ros: RosHarness, tmp_path: Pa
         rig.destroy_node()
 
 
-def _node_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def test_main_exits_1_with_one_line_on_a_bad_bag(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "viewsel_ros.nodes.replay_rig", "--ros-args", "-p",
                            f"bags:=[{tmp_path / 'missing.mcap'}]"], capture_output=True, text=True,
-                          timeout=60, env=_node_env(), cwd=REPO)
+                          timeout=60, env=node_env(), cwd=REPO)
     assert proc.returncode == 1, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("viewsel_ros: cannot start:") and "bag not found" in lines[0]
@@ -398,13 +392,9 @@ def test_main_runs_and_sigint_exits_0(tmp_path: Path) -> None:
     bag, views_file, _, _ = make_bag(tmp_path, n_views=2, n_trials=1)
     proc = subprocess.Popen([sys.executable, "-m", "viewsel_ros.nodes.replay_rig", "--ros-args", "-p",
                              f"bags:=[{bag}]", "-p", f"views_file:={views_file}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=_node_env(), cwd=REPO)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=node_env(), cwd=REPO)
     try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 30
-        seen = ""
-        while "replaying 1 trial" not in seen and time.monotonic() < deadline and proc.poll() is None:
-            seen += proc.stdout.readline()
+        seen = wait_for_output(proc, "replaying 1 trial")
         assert "replaying 1 trial" in seen, seen
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=15) == 0

@@ -8,7 +8,6 @@ Skips with the reason when MuJoCo cannot be imported or cannot render offscreen 
 from __future__ import annotations
 
 import math
-import os
 import re
 import signal
 import subprocess
@@ -33,7 +32,7 @@ from viewsel_ros.nodes.ros import EVENT_QOS, LATCHED_QOS, camera_qos, image_to_r
 from viewsel_ros.sim import mujoco_rig as mr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rigs import Executive, values, wait_until  # noqa: E402
+from rigs import Executive, node_env, values, wait_for_output, wait_until  # noqa: E402
 from rigs import RosHarness as SharedHarness  # noqa: E402
 from test_replay_rig import Peer, RosHarness, goal_request, next_trial, params, ros  # noqa: E402,F401
 
@@ -501,23 +500,12 @@ def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
 
 
 # =========================================================================== the process
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def test_process_starts_serves_and_sigint_exits_0():
     proc = subprocess.Popen([sys.executable, "-m", "viewsel_ros.nodes.sim_rig", "--ros-args", "-p", "scene:=insertion",
                              "-p", "rate_hz:=20.0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=_env(), cwd=REPO)
+                            env=node_env(), cwd=REPO)
     try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 30
-        seen = ""
-        while "sim rig ready" not in seen and time.monotonic() < deadline and proc.poll() is None:
-            seen += proc.stdout.readline()
+        seen = wait_for_output(proc, "sim rig ready")
         assert "sim rig ready" in seen, seen
         harness = RosHarness()
         try:
@@ -544,7 +532,7 @@ def test_process_starts_serves_and_sigint_exits_0():
 
 def test_process_that_cannot_start_exits_1_with_one_line():
     proc = subprocess.run([sys.executable, "-m", "viewsel_ros.nodes.sim_rig", "--ros-args", "-p", "scene:=kitchen"],
-                          capture_output=True, text=True, timeout=60, env=_env(), cwd=REPO)
+                          capture_output=True, text=True, timeout=60, env=node_env(), cwd=REPO)
     assert proc.returncode == 1, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("viewsel_ros: cannot start: ")

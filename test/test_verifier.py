@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import os
 import re
 import shutil
 import signal
@@ -32,7 +31,7 @@ from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag
 from viewsel_ros.verification import OK, STALE, WARN, AcquireFailed, verify
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, marker_subscriber,  # noqa: E402
+from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, marker_subscriber, node_env,  # noqa: E402
                   values, wait_until)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -459,19 +458,11 @@ def test_multithreaded_executor_works_too(bundles, scenes):
 
 
 # ----------------------------------------------------------------------------- as a process
-def _env() -> dict[str, str]:
-    env = dict(os.environ)  # LD_LIBRARY_PATH and all kept
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env["ROS_DOMAIN_ID"] = os.environ["ROS_DOMAIN_ID"]
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
 def test_verifier_process_over_dds_and_sigint(bundles, scenes):
     cmd = [sys.executable, "-m", "viewsel_ros.nodes.verifier", "--ros-args",
            "--params-file", str(REPO / "config" / "verifier.yaml"),
            "-p", f"model_dir:={bundles['static']}", "-p", "image_timeout_s:=1.0"]
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, env=node_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         with RosHarness() as h:
             cam = FixedRigCamera(Bundle.load(bundles["static"]).views, Scene(scenes["success"]), context=h.context)
@@ -501,7 +492,7 @@ def test_verifier_process_that_cannot_start_exits_1_with_one_line(bundles, tmp_p
     else:
         args, needles = ["-p", f"model_dir:={bundles['static']}", "-p", "mode:=fast"], \
             ["parameter 'mode' = 'fast': must be one of ['active', 'static']"]
-    proc = subprocess.run([sys.executable, "-m", "viewsel_ros.nodes.verifier", "--ros-args", *args], env=_env(),
+    proc = subprocess.run([sys.executable, "-m", "viewsel_ros.nodes.verifier", "--ros-args", *args], env=node_env(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
