@@ -26,7 +26,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "viewsel = viewsel_ros.cli:main",
+            "viewsel = viewsel_ros.cli.main:main",
             "verifier = viewsel_ros.nodes.verifier:main",
             "collector = viewsel_ros.nodes.collector:main",
             "replay_rig = viewsel_ros.nodes.replay_rig:main",

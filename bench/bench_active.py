@@ -21,8 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from viewsel_ros.evaluation import evaluate_active, evaluate_static, make_splits  # noqa: E402
-from viewsel_ros.selection import ActiveSelector  # noqa: E402
+from viewsel_ros.evaluate.cv import evaluate_active, evaluate_static, make_splits  # noqa: E402
+from viewsel_ros.learn.active import ActiveSelector  # noqa: E402
 
 
 def data(m: int = 40, n: int = 20, D: int = 1280, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

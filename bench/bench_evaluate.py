@@ -21,8 +21,8 @@ from pathlib import Path
 
 import cv2
 
-from viewsel_ros.bags import ContractWriter
-from viewsel_ros.sim.drawn import DrawnRig, default_views, views_config
+from viewsel_ros.io.bags import ContractWriter
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, views_config
 
 
 def make_bag(path: Path, trials: int, seed: int = 0) -> Path:

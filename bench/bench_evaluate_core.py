@@ -18,8 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from sklearn.svm import SVC, LinearSVC  # noqa: E402
 
-from viewsel_ros.detectors import oof_decisions  # noqa: E402
-from viewsel_ros.evaluation import evaluate_static, make_splits  # noqa: E402
+from viewsel_ros.learn.smo import oof_decisions  # noqa: E402
+from viewsel_ros.evaluate.cv import evaluate_static, make_splits  # noqa: E402
 
 
 def data(D: int, planted: bool, m: int = 40, n: int = 20, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

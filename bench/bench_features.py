@@ -31,8 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from viewsel_ros.backbone import Backbone  # noqa: E402
-from viewsel_ros.features import FeatureExtractor  # noqa: E402
+from viewsel_ros.vision.backbone import Backbone  # noqa: E402
+from viewsel_ros.vision.features import FeatureExtractor  # noqa: E402
 
 
 def make_images(n: int, seed: int = 0) -> list[np.ndarray]:

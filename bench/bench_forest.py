@@ -18,7 +18,7 @@ Prints
      (skimage ``hog``: 9 orientations, 16-px cells, 2x2-cell L2-Hys blocks taken every 32 px, so
      36 values per 32x32 cell; OpenCV 5 no longer ships ``cv2.HOGDescriptor``), with the SVM on
      pooled features (the project's baseline detector) for reference;
-  5. with ``--align``, the same forest on images aligned by ``viewsel_ros.alignment`` (ECC
+  5. with ``--align``, the same forest on images aligned by ``viewsel_ros.vision.alignment`` (ECC
      translation to the medoid, cropped to the common area), and the alignment time per image.
 
     .venv/bin/python bench/bench_forest.py [--views 20] [--cache /tmp/forest_bench.npz] [--align]
@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from viewsel_ros.evaluation import (cross_val_view_predictions, evaluate_active, evaluate_static, make_splits,
+from viewsel_ros.evaluate.cv import (cross_val_view_predictions, evaluate_active, evaluate_static, make_splits,
                                     view_scores)
-from viewsel_ros.forest import DiscriminativeForest
+from viewsel_ros.learn.forest import DiscriminativeForest
 
 REPO = Path(__file__).resolve().parents[1]
 BAG = REPO / "bags" / "insertion_40"
@@ -44,7 +44,7 @@ VIEWS_FILE = REPO / "bags" / "insertion_40.views.yaml"
 
 
 def load_images() -> tuple[np.ndarray, np.ndarray, list[str]]:
-    from viewsel_ros.bags import read_trials
+    from viewsel_ros.io.bags import read_trials
     from viewsel_ros.contract import ViewsConfig
 
     cfg = ViewsConfig.load(VIEWS_FILE)
@@ -110,7 +110,7 @@ def main() -> None:
                     help="write heat-map overlays of the best view (a success and a failure trial) to this PNG")
     args = ap.parse_args()
 
-    from viewsel_ros.backbone import Backbone
+    from viewsel_ros.vision.backbone import Backbone
 
     backbone = Backbone(threads=2)
     t0 = time.perf_counter()
@@ -189,7 +189,7 @@ def main() -> None:
               f"about {10 * proj / 60:.0f} min)")
 
     if args.figure is not None:
-        from viewsel_ros.heatmap import backbone_box, overlay, write_png
+        from viewsel_ros.vision.overlay import backbone_box, overlay, write_png
 
         best = int(np.argmax(acc))
         full = DiscriminativeForest(random_state=0).fit(fm[:, best], labels)
@@ -220,7 +220,8 @@ def main() -> None:
     # 4. patch features: fmap region means vs HOG maps, same forest, same splits
     acc_h, dt_h = cv_forest(hg, labels, splits)
     acc_f = acc if nv == 20 else cv_forest(fm, labels, splits)[0]
-    from viewsel_ros.detectors import decisions_to_index, oof_decisions
+    from viewsel_ros.learn.smo import oof_decisions
+    from viewsel_ros.runtime.linear import decisions_to_index
 
     pooled = fm.mean(axis=(3, 4))
     svm = []
@@ -243,7 +244,7 @@ def main() -> None:
 
     # 5. alignment
     if args.align:
-        from viewsel_ros.alignment import fit_alignment
+        from viewsel_ros.vision.alignment import fit_alignment
 
         t0 = time.perf_counter()
         aligned = []

@@ -1,4 +1,4 @@
-"""Speed of the image codecs (viewsel_ros.images) and of reading trials from a bag.
+"""Speed of the image codecs (viewsel_ros.io.images) and of reading trials from a bag.
 
 Run: ``.venv/bin/python bench/bench_images.py [--size 640x480] [--repeat 200]``.
 Prints the median time per call of decoding a message of every encoding, from numpy data (as
@@ -21,9 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from viewsel_ros.bags import ContractWriter, TrialReader, typestore  # noqa: E402
+from viewsel_ros.io.bags import ContractWriter, TrialReader, typestore  # noqa: E402
 from viewsel_ros.contract import ViewsConfig  # noqa: E402
-from viewsel_ros.images import (  # noqa: E402
+from viewsel_ros.io.images import (  # noqa: E402
     RAW_ENCODINGS,
     decode_compressed,
     decode_image,

@@ -28,7 +28,7 @@ from viewsel_ros.sim.generate import make_scene  # noqa: E402
 
 
 def bench_scene(name: str, trials: int, width: int, height: int) -> None:
-    from viewsel_ros.bags import ContractWriter
+    from viewsel_ros.io.bags import ContractWriter
 
     t0 = time.perf_counter()
     scene = make_scene(name, seed=0, width=width, height=height)

@@ -40,7 +40,7 @@ def rss_mb() -> float:
 
 def make_bundle(workdir: Path, trials: int = 20, seed: int = 0) -> tuple[Path, Path, Path]:
     """A drawn-rig bag with 3 posed views, its views file and a bundle trained on it."""
-    from viewsel_ros.sim.drawn import default_views, write_drawn_bag
+    from viewsel_ros.sim.drawn.rig import default_views, write_drawn_bag
     from viewsel_ros.training import LoadOptions, load_dataset, train
 
     bag = workdir / "drawn"

@@ -46,8 +46,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "test"))
 
-from viewsel_ros.bundle import Bundle, VerifierModel  # noqa: E402
-from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag  # noqa: E402
+from viewsel_ros.bundle import Bundle, load_model  # noqa: E402
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag  # noqa: E402
 
 VIEWS = default_views(n_rings=1, per_ring=4, generic=True)
 
@@ -58,7 +58,7 @@ def pct(values: list[float], q: float) -> float:
 
 def make_bundles(base: Path, model: Path | None) -> tuple[Path, Path, bool]:
     """(static bundle, active bundle, whether the active one was derived by adding an IOV)."""
-    from viewsel_ros.cli import main as cli_main
+    from viewsel_ros.cli.main import main as cli_main
 
     if model is None:
         config, _ = write_drawn_bag(base / "bag", trials=30, seed=3, views=VIEWS)
@@ -85,7 +85,7 @@ def _edit(bundle: Path, fn) -> None:
 
 def forward_ms(model_dir: Path, image: np.ndarray, repeat: int = 60) -> dict[str, float]:
     """Median times (ms): one backbone forward pass (batch of 1) and one full classify()."""
-    model = VerifierModel(model_dir)
+    model = load_model(model_dir)
     bb = model.backbone
     batch = bb.empty_batch(1)
     bb.preprocess_into(image, batch[0])

@@ -1,4 +1,4 @@
-"""Small real contract bags for tests (written with viewsel_ros.bags.ContractWriter / rosbags)."""
+"""Small real contract bags for tests (written with viewsel_ros.io.bags.ContractWriter / rosbags)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from viewsel_ros.bags import ContractWriter, typestore
+from viewsel_ros.io.bags import ContractWriter, typestore
 from viewsel_ros.contract import ViewsConfig
 
 H, W = 24, 32
@@ -71,7 +71,7 @@ def all_files(root: Path) -> Iterable[Path]:
 def drawn_rig(base: Path, *, trials: int, seed: int, per_ring: int) -> dict:
     """A drawn-rig training bag (one ring of ``per_ring`` views + a generic one) in ``base``, its views
     file and a feature cache directory: {base, bag, views, cache, config, states}."""
-    from viewsel_ros.sim.drawn import default_views, write_drawn_bag
+    from viewsel_ros.sim.drawn.rig import default_views, write_drawn_bag
 
     views = default_views(n_rings=1, per_ring=per_ring, generic=True)
     config, states = write_drawn_bag(base / "bag", trials=trials, seed=seed, views=views)

@@ -31,7 +31,7 @@ def shared_dir() -> Path:
 @pytest.fixture(scope="session")
 def gl() -> None:
     """Skip when MuJoCo cannot create an offscreen (EGL) context on this machine."""
-    from viewsel_ros.sim import mujoco_rig as mr
+    from viewsel_ros.sim import scene as mr
 
     if mr.mujoco is None:
         pytest.skip(f"MuJoCo cannot be imported ({mr.MUJOCO_IMPORT_ERROR})")

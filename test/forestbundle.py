@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from viewsel_ros.bundle import Bundle
-from viewsel_ros.forest import DiscriminativeForest
-from viewsel_ros.sim.drawn import default_views, write_drawn_bag
+from viewsel_ros.learn.forest import DiscriminativeForest
+from viewsel_ros.sim.drawn.rig import default_views, write_drawn_bag
 from viewsel_ros.training import LoadOptions, load_dataset
 
 

@@ -13,34 +13,20 @@ import numpy as np
 import pytest
 from sklearn.base import clone
 
-from viewsel_ros.detectors import SVMDetector
+from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.errors import BundleError, ConfigError, DataError
-from viewsel_ros.evaluation import (
+from viewsel_ros.evaluate.cv import (
     build_report,
-    cross_val_view_predictions,
     evaluate_active,
     evaluate_static,
     fit_active,
     make_splits,
 )
-from viewsel_ros.linear import (
-    DEGENERATE_SCORE,
-    PROBA_FLOOR,
-    ActiveRuntime,
-    LinearDetectorRuntime,
-    fallback_path,
-    fallback_predict,
-    fallback_step,
-    fuse_probas,
-    rank_by_scores,
-)
-from viewsel_ros.selection import (
-    ActiveSelector,
-    choose_mode,
-    majority_correct,
-    oof_correctness,
-    select_mode,
-)
+from viewsel_ros.learn.active import ActiveSelector, majority_correct
+from viewsel_ros.learn.mode import select_mode
+from viewsel_ros.runtime.active import DEGENERATE_SCORE, ActiveRuntime, rank_by_scores
+from viewsel_ros.runtime.fallback import PROBA_FLOOR, fallback_path, fallback_predict, fallback_step, fuse_probas
+from viewsel_ros.runtime.linear import LinearDetectorRuntime
 
 REPO = Path(__file__).resolve().parents[1]
 V5 = [f"view_{i:02d}" for i in range(5)]
@@ -199,7 +185,7 @@ def test_a_fold_with_one_label_in_training_is_handled() -> None:
 
 
 def test_candidate_blocks_do_not_change_the_result(monkeypatch: pytest.MonkeyPatch) -> None:
-    import viewsel_ros.selection as selection
+    import viewsel_ros.learn.active as selection
 
     X, correct, _ = context_labels(noise_view=True)
     whole = ActiveSelector().fit(X, correct)
@@ -209,16 +195,15 @@ def test_candidate_blocks_do_not_change_the_result(monkeypatch: pytest.MonkeyPat
         np.testing.assert_array_equal(getattr(blocks, key), getattr(whole, key))
 
 
-def test_majority_correct_and_oof_correctness() -> None:
+def test_majority_correct() -> None:
     c = np.array([[[1, 0], [1, 1]], [[0, 0], [1, 0]], [[1, 0], [0, 1]]], dtype=bool)  # (R=3, m=2, n=2)
     np.testing.assert_array_equal(majority_correct(c), [[True, False], [True, True]])
     np.testing.assert_array_equal(majority_correct(c[:2]), [[False, False], [True, False]])  # ties: not right
-    X, y, _ = context_trials(m=30)
-    sp = make_splits(y, 5, 3, 0)
-    lab = oof_correctness(X, y, sp)
-    vp = cross_val_view_predictions(X, y, sp)
-    np.testing.assert_array_equal(lab, majority_correct(vp.correct))
-    assert lab.shape == (30, 5) and lab.dtype == bool
+    np.testing.assert_array_equal(majority_correct(c[0]), c[0])  # one repeat: the identity
+    with pytest.raises(DataError, match=r"must be shaped \(trials, views\)"):
+        majority_correct(np.ones(3, dtype=bool))
+    with pytest.raises(DataError, match="must hold booleans"):
+        majority_correct(np.full((2, 2), 0.5))
 
 
 def test_selector_errors_name_the_problem() -> None:
@@ -308,12 +293,11 @@ def test_fallback_step_agrees_with_fallback_predict_and_vectorises() -> None:
             taken = []
             while True:
                 taken.append(P[t, rank[t, len(taken)]])
-                pred, conf, proba, stop = fallback_step(np.array(taken), 0.8, 4, first_pred=int(preds[t, rank[t, 0]]),
-                                                        fusion=fusion)
-                if stop:
+                step = fallback_step(np.array(taken), 0.8, 4, first_pred=int(preds[t, rank[t, 0]]), fusion=fusion)
+                if step.stop:
                     break
-            assert len(taken) == batch.n_used[t] and pred == batch.pred[t]
-            assert conf == pytest.approx(batch.confidence[t]) and proba == pytest.approx(batch.proba[t])
+            assert len(taken) == batch.n_used[t] and step.pred == batch.pred[t]
+            assert step.confidence == pytest.approx(batch.confidence[t]) and step.proba == pytest.approx(batch.proba[t])
     path = fallback_path(rank, P, preds)
     assert path.pred.shape == (T, n) and path.proba.shape == (T, n, k)
     assert (np.diff((path.proba.sum(axis=2) - 1) ** 2) < 1e-20).all()
@@ -363,13 +347,14 @@ def test_thresholds_are_chosen_on_training_data_preferring_fewer_views() -> None
 
 
 # ----------------------------------------------------------------------------- mode choice
-def test_choose_mode_prefers_the_simpler_mode_unless_the_gain_is_clear() -> None:
+def test_select_mode_prefers_the_simpler_mode_unless_the_gain_is_clear() -> None:
     static = [0.70, 0.72, 0.69, 0.71]
-    assert choose_mode(static, [0.85, 0.86, 0.84, 0.87])[0] == "active"
-    mode, reason = choose_mode(static, [0.705, 0.725, 0.695, 0.715])  # +0.5 points: below the margin
+    assert select_mode(static, [0.85, 0.86, 0.84, 0.87])["mode"] == "active"
+    r = select_mode(static, [0.705, 0.725, 0.695, 0.715])
+    mode, reason = r["mode"], r["reason"]  # +0.5 points: below the margin
     assert mode == "static" and "static 70.5 %" in reason
-    assert choose_mode(static, [0.95, 0.60, 0.92, 0.62])[0] == "static"  # +4.5 points but noisy (SE 8.5)
-    assert choose_mode([0.9] * 4, [0.8] * 4)[0] == "static"
+    assert select_mode(static, [0.95, 0.60, 0.92, 0.62])["mode"] == "static"  # +4.5 points but noisy (SE 8.5)
+    assert select_mode([0.9] * 4, [0.8] * 4)["mode"] == "static"
     r = select_mode(static, [0.85, 0.86, 0.84, 0.87], {1: [0.85] * 4, 2: [0.93, 0.94, 0.92, 0.95], 3: [0.93] * 4})
     assert (r["mode"], r["budget"]) == ("active+fallback", 2)
     assert "budget 2" in r["reason"] and len(r["gains"]) == 3
@@ -382,9 +367,9 @@ def test_choose_mode_prefers_the_simpler_mode_unless_the_gain_is_clear() -> None
     r = select_mode(static, [0.95, 0.60, 0.92, 0.50], fb)
     assert (r["mode"], r["budget"]) == ("active+fallback", 2)
     # one repeat: the margin alone decides
-    assert choose_mode(0.70, 0.72)[0] == "active" and choose_mode(0.70, 0.705)[0] == "static"
+    assert select_mode(0.70, 0.72)["mode"] == "active" and select_mode(0.70, 0.705)["mode"] == "static"
     with pytest.raises(DataError, match="active has 2 accuracies but static has 4"):
-        choose_mode(static, [0.8, 0.9])
+        select_mode(static, [0.8, 0.9])
 
 
 # ----------------------------------------------------------------------------- nested evaluation
@@ -515,7 +500,7 @@ def test_evaluate_active_errors() -> None:
 
 # ----------------------------------------------------------------------------- numpy-only runtime
 def test_runtime_module_imports_no_scikit_learn() -> None:
-    code = ("import sys; import viewsel_ros.linear as L; "
+    code = ("import sys; import viewsel_ros.runtime.linear as L; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sklearn', 'scipy', 'cv2', 'rclpy')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
@@ -556,9 +541,10 @@ def test_active_runtime_equals_selector_and_arrays_round_trip(tmp_path: Path) ->
     np.testing.assert_array_equal(back.errors_, sel.errors_)
     assert clone(back).get_params() == sel.get_params()
     P = np.random.default_rng(0).dirichlet([1, 1], size=(25, 4))
-    a = rt.fallback_predict(rt.rank(x), P, budget=3)
+    a = fallback_predict(rt.rank(x), P, rt.threshold(3), 3, fusion=rt.fusion)
     b = fallback_predict(sel.rank(x), P, sel.thresholds_[2], 3, fusion=sel.fusion)
     np.testing.assert_array_equal(a.pred, b.pred)
+    np.testing.assert_array_equal(a.views, b.views)
 
 
 def test_active_arrays_are_checked() -> None:
@@ -587,7 +573,7 @@ def test_rank_by_scores_breaks_ties_by_static_rank() -> None:
 
 # ----------------------------------------------------------------------------- the two-sided scene
 def test_two_sided_scene_is_deterministic_and_hides_the_outcome_from_the_far_side() -> None:
-    from viewsel_ros.sim.drawn_two_sided import FAILURE, SUCCESS, TwoSidedScene, views_config
+    from viewsel_ros.sim.drawn.two_sided import FAILURE, SUCCESS, TwoSidedScene, views_config
 
     a, b = TwoSidedScene(seed=3), TwoSidedScene(seed=3)
     sa, ia = a.trial(SUCCESS, "left", 0)
@@ -609,11 +595,11 @@ def test_two_sided_scene_is_deterministic_and_hides_the_outcome_from_the_far_sid
 
 @pytest.fixture(scope="module")
 def scene_dataset(tmp_path_factory: pytest.TempPathFactory):
-    from viewsel_ros.backbone import Backbone
-    from viewsel_ros.bags import TrialReader
-    from viewsel_ros.dataset import build_dataset
-    from viewsel_ros.features import FeatureExtractor
-    from viewsel_ros.sim.drawn_two_sided import write_two_sided_bag
+    from viewsel_ros.vision.backbone import Backbone
+    from viewsel_ros.io.bags import TrialReader
+    from viewsel_ros.vision.dataset import build_dataset
+    from viewsel_ros.vision.features import FeatureExtractor
+    from viewsel_ros.sim.drawn.two_sided import write_two_sided_bag
 
     path = tmp_path_factory.mktemp("scene") / "two_sided"
     config, states = write_two_sided_bag(path, trials=48, seed=0)

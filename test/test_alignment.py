@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from skimage import data as skdata
 
-from viewsel_ros.alignment import ALIGN_ARRAYS_FORMAT, ViewAlignment, fit_alignment, medoid_index, warp_crop
+from viewsel_ros.vision.alignment import ALIGN_ARRAYS_FORMAT, ViewAlignment, fit_alignment, medoid_index, warp_crop
 from viewsel_ros.errors import BundleError, ConfigError, DataError, ImageError
 
 SHIFTS = [(0.0, 0.0), (3.3, -2.7), (-5.1, 4.2), (7.75, 1.25), (-2.5, -6.0)]

@@ -1,4 +1,4 @@
-"""Tests of viewsel_ros.backbone with the real shipped ONNX model and real images."""
+"""Tests of viewsel_ros.vision.backbone with the real shipped ONNX model and real images."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import skimage.data
 
-from viewsel_ros.backbone import (
+from viewsel_ros.vision.backbone import (
     BACKBONES,
     DEFAULT_BACKBONE,
     PACKAGE_MODELS_DIR,

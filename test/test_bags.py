@@ -1,4 +1,4 @@
-"""Tests of viewsel_ros.bags: real bags written and read with rosbags (MCAP and sqlite3)."""
+"""Tests of viewsel_ros.io.bags: real bags written and read with rosbags (MCAP and sqlite3)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from bagfactory import (
     write_bag,
 )
 
-from viewsel_ros.bags import (
+from viewsel_ros.io.bags import (
     WRITE_STEP_NS,
     ContractWriter,
     TrialReader,
@@ -33,7 +33,7 @@ from viewsel_ros.bags import (
 )
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BagError, ConfigError, ContractError, ImageError
-from viewsel_ros.images import RAW_ENCODINGS, encode_image
+from viewsel_ros.io.images import RAW_ENCODINGS, encode_image
 
 CFG = views_config(2)
 V0, V1 = CFG.views
@@ -177,7 +177,7 @@ def _odd_bag(tmp_path: Path, name: str = "odd") -> Path:
 def test_segmentation_rules(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     path = _odd_bag(tmp_path)
     reader = TrialReader(path, CFG)
-    with caplog.at_level(logging.WARNING, logger="viewsel_ros.bags"):
+    with caplog.at_level(logging.WARNING, logger="viewsel_ros.io.bags"):
         got = list(reader)
     assert [(t.trial_id, t.label) for t in got] == [("one", "success"), ("four", "fail")]
     one, four = got
@@ -188,7 +188,7 @@ def test_segmentation_rules(tmp_path: Path, caplog: pytest.LogCaptureFixture) ->
     assert reader.dropped[1][0] == "three" and "no label" in reader.dropped[1][1]
     assert reader.stats["orphan_images"] == 1 and reader.stats["orphan_outcomes"] == 1
     assert reader.stats["dropped"] == 2 and reader.stats["trials"] == 2
-    logged = [r.getMessage() for r in caplog.records if r.name == "viewsel_ros.bags"]
+    logged = [r.getMessage() for r in caplog.records if r.name == "viewsel_ros.io.bags"]
     assert logged == reader.warnings
     assert any("trial 'two' dropped: missing view(s) ['view_01']" in m for m in logged)
     assert any("trial 'three' dropped: no label" in m for m in logged)
@@ -383,7 +383,7 @@ def test_view_topic_missing_from_the_bag(tmp_path: Path) -> None:
 def test_view_topic_without_messages(tmp_path: Path) -> None:
     from rosbags.rosbag2 import Writer
 
-    from viewsel_ros.bags import typestore
+    from viewsel_ros.io.bags import typestore
 
     ts = typestore()
     path = tmp_path / "silent"
@@ -545,7 +545,7 @@ def test_interop_soccer_goal_legacy_zstd_bag() -> None:
                         labels={"x": "success"})
     # the images decode too
     with open_bag(INTEROP / "soccer_goal_only12") as b:
-        from viewsel_ros.images import msg_to_rgb
+        from viewsel_ros.io.images import msg_to_rgb
         imgs = [msg_to_rgb(b.deserialize(raw, mt)) for _, mt, _, raw in b.messages()]
     assert [i.shape for i in imgs] == [(480, 640, 3)] * 2 and imgs[0].std() > 10
 

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel_ros.bags import ContractWriter
-from viewsel_ros.bundle import Bundle, VerifierModel
-from viewsel_ros.cli import main
+from viewsel_ros.io.bags import ContractWriter
+from viewsel_ros.bundle import Bundle, load_model
+from viewsel_ros.cli.main import main
 from viewsel_ros.errors import BundleError
-from viewsel_ros.sim.drawn import DrawnRig, default_views
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views
 
 from bagfactory import drawn_rig
 
@@ -88,7 +88,7 @@ def test_trained_bundle_classifies_fresh_trials(bundle_dir, rig):
     assert bundle.selection["mode"] == "static"
     assert bundle.classes == ("failure", "success")
     assert bundle.training["trials"] == TRIALS
-    model = VerifierModel(bundle)
+    model = load_model(bundle)
     ranked = model.rank_views()
     assert [r.view for r in ranked][0] == bundle.selection["best_view"]
     best = ranked[0].view
@@ -196,7 +196,7 @@ def test_bad_inputs_give_one_line_errors_and_write_nothing(rig, tmp_path, capsys
 def test_single_class_recording_is_refused(tmp_path, capsys):
     views = default_views(n_rings=1, per_ring=2, generic=False)
     rig = DrawnRig(views, seed=1)
-    from viewsel_ros.sim.drawn import views_config
+    from viewsel_ros.sim.drawn.rig import views_config
 
     config = views_config(views)
     with ContractWriter(tmp_path / "bag", config) as w:
@@ -250,7 +250,7 @@ def test_bundle_stores_the_mode_and_the_active_selector(bundle_dir, rig):
     sel = bundle.selection
     assert sel["iov"] in rig["config"].names and bundle.active
     assert sel["mode"] in ("static", "active", "active+fallback")
-    model = VerifierModel(bundle)
+    model = load_model(bundle)
     assert model.default_mode == ("static" if sel["mode"] == "static" else "active")
     _, images = DrawnRig(default_views(n_rings=1, per_ring=5, generic=True), seed=5).trial("failure")
     ranked = model.rank_views(images[model.iov])

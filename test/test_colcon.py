@@ -63,8 +63,8 @@ def test_installed_verifier_runs_over_dds_and_stops_on_sigint(colcon_install, tm
     from diagnostic_msgs.msg import DiagnosticStatus
 
     from rigs import Executive, FixedRigCamera, RosHarness, Scene
-    from viewsel_ros.cli import main as cli_main
-    from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag
+    from viewsel_ros.cli.main import main as cli_main
+    from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
 
     views = default_views(n_rings=1, per_ring=2, generic=False)
     config, _ = write_drawn_bag(tmp_path / "bag", trials=12, seed=5, views=views)

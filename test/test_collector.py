@@ -21,13 +21,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 
-from viewsel_ros.bags import ContractWriter, TrialReader
+from viewsel_ros.io.bags import ContractWriter, TrialReader
 from viewsel_ros.contract import Pose, View, ViewsConfig
 from viewsel_ros.errors import ConfigError, ContractError
 from viewsel_ros.nodes.collector import CollectorNode
 from viewsel_ros.nodes.replay_rig import ReplayRigNode
 from viewsel_ros.nodes.ros import EVENT_QOS
-from viewsel_ros.sim.drawn import default_views, views_config
+from viewsel_ros.sim.drawn.rig import default_views, views_config
 
 from test_replay_rig import REPO, Peer, RosHarness, make_bag, next_trial, params, ros  # noqa: F401
 

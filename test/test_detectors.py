@@ -11,13 +11,9 @@ from sklearn.base import clone
 from sklearn.model_selection import StratifiedKFold
 from sklearn.svm import SVC
 
-from viewsel_ros.detectors import (
-    ARRAYS_FORMAT,
-    SVMDetector,
-    decisions_to_index,
-    oof_decisions,
-    standardize_stats,
-)
+from viewsel_ros.learn.smo import oof_decisions, standardize_stats
+from viewsel_ros.learn.svm import ARRAYS_FORMAT, SVMDetector
+from viewsel_ros.runtime.linear import decisions_to_index
 from viewsel_ros.errors import BundleError, ConfigError, DataError
 
 
@@ -239,7 +235,7 @@ def test_check_arrays_catches_truncated_weights() -> None:
 
 
 def test_fold_grams_of_many_views_equal_one_view_at_a_time() -> None:
-    from viewsel_ros.detectors import fold_grams, fold_grams_views
+    from viewsel_ros.learn.smo import fold_grams, fold_grams_views
 
     rng = np.random.default_rng(8)
     X = rng.standard_normal((23, 3, 50))
@@ -256,7 +252,7 @@ def test_fold_grams_of_many_views_equal_one_view_at_a_time() -> None:
 
 
 def test_solve_shared_grams_plain_and_balanced_match_libsvm() -> None:
-    from viewsel_ros.detectors import solve_shared_grams
+    from viewsel_ros.learn.smo import solve_shared_grams
 
     X, y = _binary(m=30)
     Z = (X - X.mean(axis=0)) / np.where(X.std(axis=0) > 1e-9, X.std(axis=0), 1.0)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from sklearn.linear_model import LogisticRegression
 
-from viewsel_ros.detectors import SVMDetector
+from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.errors import ConfigError, DataError
-from viewsel_ros.evaluation import (
+from viewsel_ros.evaluate.cv import (
     REPORT_SCHEMA,
     ViewPredictions,
     _inner_splits,

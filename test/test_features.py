@@ -1,4 +1,4 @@
-"""Tests of viewsel_ros.features with the real shipped ONNX model and real images."""
+"""Tests of viewsel_ros.vision.features with the real shipped ONNX model and real images."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import skimage.data
 
-from viewsel_ros.backbone import Backbone
+from viewsel_ros.vision.backbone import Backbone
 from viewsel_ros.errors import ConfigError, ContractError, ImageError
-from viewsel_ros.features import (
+from viewsel_ros.vision.features import (
     FEATURE_KINDS,
     FeatureCacheWarning,
     FeatureExtractor,

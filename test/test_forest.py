@@ -14,9 +14,9 @@ import pytest
 from sklearn.base import clone
 
 from viewsel_ros.errors import BundleError, ConfigError, DataError
-from viewsel_ros.evaluation import cross_val_view_predictions, make_splits, view_scores
-from viewsel_ros.forest import DiscriminativeForest, rectangles
-from viewsel_ros.forest_runtime import FOREST_ARRAYS_FORMAT, ForestRuntime, integral_maps, region_means
+from viewsel_ros.evaluate.cv import cross_val_view_predictions, make_splits, view_scores
+from viewsel_ros.learn.forest import DiscriminativeForest, rectangles
+from viewsel_ros.runtime.forest import FOREST_ARRAYS_FORMAT, ForestRuntime, integral_maps, region_means
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK = (2, 4, 4, 6)  # planted cells: rows 2-3, columns 4-5
@@ -237,8 +237,8 @@ def test_round_trip_predicts_identically(forest, data, tmp_path) -> None:
     np.save(tmp_path / "p.npy", forest.predict_proba(Xt[:5]))
     code = (
         "import sys, numpy as np\n"
-        "from viewsel_ros.forest_runtime import ForestRuntime\n"
-        "import viewsel_ros.alignment, viewsel_ros.heatmap  # the other run-time parts of issue 6\n"
+        "from viewsel_ros.runtime.forest import ForestRuntime\n"
+        "import viewsel_ros.vision.alignment, viewsel_ros.viz.heatmaps  # the other run-time parts of issue 6\n"
         f"d = dict(np.load({str(tmp_path / 'forest.npz')!r}, allow_pickle=False))\n"
         "rt = ForestRuntime.from_arrays(d)\n"
         f"p = rt.predict_proba(np.load({str(tmp_path / 'x.npy')!r}))\n"
@@ -265,7 +265,7 @@ def test_through_the_cv_loop() -> None:
 
 def test_rectangle_grams_in_blocks(monkeypatch) -> None:
     """The shared Gram matrices equal brute-force region-mean products, also when built in blocks."""
-    import viewsel_ros.forest as forest_mod
+    import viewsel_ros.learn.forest as forest_mod
 
     Fs = np.random.default_rng(3).standard_normal((9, 5, 4, 4)).astype(np.float32)
     rects, _ = rectangles(4)
@@ -303,7 +303,7 @@ def test_bad_training_input(data, monkeypatch) -> None:
     Xn[3, 0, 0, 0] = np.nan
     with pytest.raises(DataError, match="image 3 contains NaN"):
         f.fit(Xn, y)
-    import viewsel_ros.forest as forest_mod
+    import viewsel_ros.learn.forest as forest_mod
 
     with monkeypatch.context() as mp:
         mp.setattr(forest_mod, "GRAM_MAX_BYTES", 2**20)

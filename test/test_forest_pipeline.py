@@ -12,13 +12,14 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel_ros.bags import ContractWriter, read_trials
-from viewsel_ros.bundle import Bundle, VerifierModel
-from viewsel_ros.cli import main
+from viewsel_ros.io.bags import ContractWriter, read_trials
+from viewsel_ros.bundle import Bundle, load_model
+from viewsel_ros.runtime.model import VerifierModel
+from viewsel_ros.cli.main import main
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BundleError, ConfigError
-from viewsel_ros.evaluation import evaluate_static, fit_active, make_splits
-from viewsel_ros.forest import DiscriminativeForest
+from viewsel_ros.evaluate.cv import evaluate_static, fit_active, make_splits
+from viewsel_ros.learn.forest import DiscriminativeForest
 from viewsel_ros.training import LoadOptions, load_dataset
 
 from bagfactory import drawn_rig
@@ -127,7 +128,7 @@ def test_forest_bundle_round_trip_and_runtime(forest_bundle, rig):
     assert b.detector["type"] == "forest" and b.feature_kind == "fmap"
     assert b.detector["params"]["n_estimators"] == TREES
     assert b.selection["iov_features"] == "pooled" and b.active
-    model = VerifierModel(b)
+    model = load_model(b)
     assert model.has_heatmaps and model.detector_type == "forest"
     loaded = load_dataset(LoadOptions(bags=[rig["bag"]], views=rig["views"], kinds=("fmap",), cache_dir=rig["cache"]))
     ds = loaded.dataset
@@ -277,7 +278,7 @@ def test_train_with_alignment_stores_it_and_reports_every_failure(tmp_path, caps
     assert set(b.alignments) == {"view_00", "view_01"}
     assert b.training["alignment"]["views"]["view_01"]["failed"][0]["trial"] == "t05"
     # live images are aligned the same way: two shifted shots of one scene give the same crop
-    model = VerifierModel(b)
+    model = load_model(b)
     trials = read_trials(tmp_path / "bag", config)
     ref_trial = next(t for t in trials if t.trial_id == al["view_00"]["reference_trial"])
     seen_ref = model._prepared("view_00", ref_trial.images["view_00"])[1]
@@ -310,8 +311,8 @@ def test_an_iov_image_that_does_not_align_is_said_in_the_verdict(tmp_path):
     image cannot match: the verification goes on, and the verdict says so once."""
     import asyncio
 
-    from viewsel_ros.alignment import ViewAlignment
-    from viewsel_ros.verification import verify
+    from viewsel_ros.vision.alignment import ViewAlignment
+    from viewsel_ros.runtime.verify import verify
 
     from forestbundle import make_forest_bundle
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from viewsel_ros.errors import ConfigError, DataError, ImageError
-from viewsel_ros.forest import DiscriminativeForest
-from viewsel_ros.forest_runtime import integral_maps
-from viewsel_ros.heatmap import backbone_box, overlay, save_overlay, upsample, write_png
+from viewsel_ros.learn.forest import DiscriminativeForest
+from viewsel_ros.runtime.forest import integral_maps
+from viewsel_ros.vision.overlay import backbone_box, overlay, upsample, write_png
 
 BLOCK = (2, 4, 4, 6)  # planted cells: rows 2-3, columns 4-5
 
@@ -73,7 +73,7 @@ def test_pixels_follow_the_box(fitted) -> None:
     forest, Xt, _ = fitted
     cells = forest.heatmap(Xt[0])
 
-    class FakeCrop:  # the crop_box contract of viewsel_ros.backbone.Backbone
+    class FakeCrop:  # the crop_box contract of viewsel_ros.vision.backbone.Backbone
         def crop_box(self, h: int, w: int) -> tuple[int, int, int]:
             side = min(h, w) * 224 // 256
             return (h - side) // 2, (w - side) // 2, side
@@ -108,7 +108,7 @@ def test_overlay_and_png(fitted, tmp_path) -> None:
     hot = out[y + int((r + 0.5) * h / 7), x + int((c + 0.5) * w / 7)].astype(int)
     assert hot[0] > hot[2]
     assert (overlay(img, cells, box=box, alpha=0.0) == img).all()
-    path = save_overlay(tmp_path / "sub" / "view_00.png", img, cells, box=box)
+    path = write_png(tmp_path / "sub" / "view_00.png", overlay(img, cells, box=box))
     back = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
     np.testing.assert_array_equal(back, out)
     same = overlay(img, upsample(cells, img.shape, box), alpha=0.5)  # a pixel map gives the same picture

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 
 from forestbundle import make_forest_bundle
-from viewsel_ros.bags import ContractWriter, read_trials
-from viewsel_ros.bundle import Bundle, VerifierModel
-from viewsel_ros.cli import main
+from viewsel_ros.io.bags import ContractWriter, read_trials
+from viewsel_ros.bundle import Bundle, load_model
+from viewsel_ros.cli.main import main
 from viewsel_ros.errors import ConfigError
-from viewsel_ros.heatmap import HEATMAPS_SCHEMA, write_heatmaps
-from viewsel_ros.sim.drawn import DrawnRig, default_views
+from viewsel_ros.viz.heatmaps import HEATMAPS_SCHEMA, write_heatmaps
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def fb(tmp_path_factory) -> dict:
     """The forest bundle, its bag (16 trials x 4 views), the model and the decoded trials."""
     out = make_forest_bundle(tmp_path_factory.mktemp("fb"))
     bundle = Bundle.load(out["bundle"])
-    out["model"] = VerifierModel(bundle)
+    out["model"] = load_model(bundle)
     out["trials"] = read_trials(out["bag"], bundle.views)
     out["ranking"] = list(bundle.selection["ranking"])
     return out

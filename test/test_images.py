@@ -1,4 +1,4 @@
-"""Tests of viewsel_ros.images: raw and compressed image codecs."""
+"""Tests of viewsel_ros.io.images: raw and compressed image codecs."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from viewsel_ros.errors import ImageError
-from viewsel_ros.images import (
+from viewsel_ros.io.images import (
     RAW_ENCODINGS,
     as_uint8_buffer,
     check_image_fields,

@@ -14,9 +14,9 @@ from sklearn.linear_model import LogisticRegression
 
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import ConfigError, DataError, ImageError
-from viewsel_ros.evaluation import build_report, evaluate_static, make_splits
-from viewsel_ros.report import MAX_THUMB, _quat_matrix, render_html, write_html
-from viewsel_ros.sim.drawn import DrawnRig, default_views, look_at_quaternion, views_config
+from viewsel_ros.evaluate.cv import build_report, evaluate_static, make_splits
+from viewsel_ros.viz.report import MAX_THUMB, _quat_matrix, render_html, write_html
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, look_at_quaternion, views_config
 
 VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
 
@@ -482,7 +482,7 @@ def test_heatmap_gallery_bad_entries_are_skipped_with_a_note(report, rig_views, 
 
 
 def test_heatmap_gallery_shows_the_best_views_only(report, rig_views, examples, monkeypatch):
-    import viewsel_ros.report as rp
+    import viewsel_ros.viz.report as rp
 
     monkeypatch.setattr(rp, "HEATMAP_MAX_VIEWS", 2)
     names = list(report["views"])

@@ -1,14 +1,13 @@
-"""Static viewpoint selection: ranking rule, ties, and StaticSelector on planted-signal data."""
+"""Static viewpoint selection: ranking rule, ties, and the evaluation's static selection on planted-signal data."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from sklearn.base import clone
 
 from viewsel_ros.errors import DataError
-from viewsel_ros.evaluation import evaluate_static, make_splits
-from viewsel_ros.selection import StaticSelector, choose_view, rank_views
+from viewsel_ros.evaluate.cv import evaluate_static, make_splits
+from viewsel_ros.learn.static import choose_view, rank_views
 
 
 def planted(m: int = 40, n: int = 5, D: int = 64, k: int = 2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -38,27 +37,29 @@ def test_rank_views_errors() -> None:
         rank_views([0.1, np.nan])
 
 
-def test_static_selector_finds_planted_view_and_agrees_with_evaluation() -> None:
+def test_static_selection_finds_the_planted_view() -> None:
+    """The product's static selection (evaluate_static: per-view CV, ranking, nested choice) on data
+    where only view 2 carries the signal."""
     X, y = planted()
-    sel = StaticSelector(folds=5, repeats=2, seed=1)
-    assert sel.fit(X, y) is sel
-    assert sel.best_view_ == 2 and sel.ranking_[0] == 2
-    assert sel.scores_.shape == (5,) and sel.stds_.shape == (5,)
-    assert sel.scores_[2] > 0.85
-    np.testing.assert_array_equal(sel.ranking_, rank_views(sel.scores_, sel.stds_))
-    assert list(sel.classes_) == ["fail", "success"]
-    # same splits, same figures as the report; explicit splits give the same result
     views = [f"v{i}" for i in range(5)]
     r = evaluate_static(X, y, views, make_splits(y, 5, 2, 1), seed=1)
-    assert [views[i] for i in sel.ranking_] == r["ranking"]
-    np.testing.assert_allclose(sel.scores_, [r["per_view"][v]["accuracy"] for v in views])
-    again = clone(sel).fit(X, y, splits=make_splits(y, 5, 2, 1))
-    np.testing.assert_array_equal(again.ranking_, sel.ranking_)
-    np.testing.assert_array_equal(again.predictions_.pred, sel.predictions_.pred)
+    assert r["best_view"] == "v2" and r["ranking"][0] == "v2"
+    assert r["per_view"]["v2"]["accuracy"] > 0.85
+    assert max(r["per_view"][v]["accuracy"] for v in views if v != "v2") < 0.75  # noise views near chance
+    # the nested estimate chose the planted view in every outer fold, and scored it on held-out trials
+    assert r["static"]["chosen"] == {"v2": 10}
+    assert r["static"]["accuracy"] > 0.85
+    # the ranking is the one rule's, on the reported figures
+    acc = [r["per_view"][v]["accuracy"] for v in views]
+    std = [r["per_view"][v]["std"] for v in views]
+    assert [views[i] for i in rank_views(acc, std)] == r["ranking"]
+    # the same splits give the same figures
+    again = evaluate_static(X, y, views, make_splits(y, 5, 2, 1), seed=1)
+    assert again["per_view"] == r["per_view"] and again["static"]["chosen"] == r["static"]["chosen"]
 
 
-def test_static_selector_reports_too_few_trials() -> None:
+def test_static_selection_reports_too_few_trials() -> None:
     X, y = planted(m=12)
     y = np.array(["fail"] * 3 + ["success"] * 9)
     with pytest.raises(DataError, match=r"class 'fail' has 3 trials.*--folds 3"):
-        StaticSelector(folds=10, repeats=1).fit(X, y)
+        evaluate_static(X, y, [f"v{i}" for i in range(5)], folds=10, repeats=1)

@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import yaml
 
-from viewsel_ros.bags import TrialReader
+from viewsel_ros.io.bags import TrialReader
 from viewsel_ros.contract import Pose, ViewsConfig
 from viewsel_ros.errors import BagError, ConfigError
-from viewsel_ros.sim import mujoco_rig as mr
-from viewsel_ros.sim.drawn import look_at_quaternion
+from viewsel_ros.sim import scene as mr
+from viewsel_ros.sim.drawn.rig import look_at_quaternion
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "bags" / "insertion_40"

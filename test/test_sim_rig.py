@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 from viewsel_ros.contract import Pose
 from viewsel_ros.nodes.replay_rig import pose_distance
 from viewsel_ros.nodes.ros import EVENT_QOS, LATCHED_QOS, camera_qos, image_to_rgb, stamp_ns
-from viewsel_ros.sim import mujoco_rig as mr
+from viewsel_ros.sim import scene as mr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rigs import Executive, node_env, values, wait_for_output, wait_until  # noqa: E402
@@ -441,7 +441,7 @@ def sim_bundle(tmp_path_factory, gl):
     """A bundle trained by `viewsel train` from a generated insertion bag (6 views: the close ring and the
     generic view, 20 trials, seed 5; the rig's trials use another seed)."""
     from viewsel_ros.bundle import Bundle
-    from viewsel_ros.cli import main as cli_main
+    from viewsel_ros.cli.main import main as cli_main
     from viewsel_ros.sim.generate import generate, make_scene
 
     base = tmp_path_factory.mktemp("sim_rig")

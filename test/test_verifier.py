@@ -22,13 +22,13 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 
-from viewsel_ros.bundle import Bundle, VerifierModel
-from viewsel_ros.cli import main as cli_main
+from viewsel_ros.bundle import Bundle, load_model
+from viewsel_ros.cli.main import main as cli_main
 from viewsel_ros.errors import BundleError
-from viewsel_ros.images import decode_compressed, encode_compressed
+from viewsel_ros.io.images import decode_compressed, encode_compressed
 from viewsel_ros.nodes.verifier import VerifierNode
-from viewsel_ros.sim.drawn import DrawnRig, default_views, write_drawn_bag
-from viewsel_ros.verification import OK, STALE, WARN, AcquireFailed, verify
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
+from viewsel_ros.runtime.verify import OK, STALE, WARN, AcquireFailed, verify
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, marker_subscriber, node_env,  # noqa: E402
@@ -70,7 +70,7 @@ def bundles(tmp_path_factory):
     _drop_active_selector(static)  # a static-only bundle (as before issue 3) stays valid
     active = with_mode("active", mode="active+fallback", fallback_budget=2)
     derived = trained.selection["mode"] != "active+fallback"
-    assert VerifierModel(active).iov
+    assert load_model(active).iov
     return {"static": static, "active": active, "derived_active": derived, "config": config,
             "ranking": list(trained.selection["ranking"])}
 
@@ -92,7 +92,7 @@ def _drop_active_selector(d: Path) -> None:
 def scenes(bundles):
     """A success and a failure trial (no occluders) that every view of the model judges right,
     raw and after a JPEG round trip (so the verdict's level is known in advance)."""
-    model = VerifierModel(bundles["static"])
+    model = load_model(bundles["static"])
     rig = DrawnRig(VIEWS, occlusion_rate=0.0, seed=99)
     found: dict[str, dict[str, np.ndarray]] = {}
     for _ in range(60):
@@ -504,7 +504,7 @@ def test_verifier_process_that_cannot_start_exits_1_with_one_line(bundles, tmp_p
 
 # ----------------------------------------------------------------------------- the procedure, ROS-free
 def test_verify_procedure_falls_back_once_per_view_and_reports(bundles, scenes):
-    model = VerifierModel(bundles["active"])
+    model = load_model(bundles["active"])
     ranking = [r.view for r in model.rank_views()]
     iov = model.iov
     broken = {iov, ranking[0]}

@@ -20,12 +20,12 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-from viewsel_ros.alignment import ViewAlignment
-from viewsel_ros.bundle import Bundle, VerifierModel
-from viewsel_ros.cli import main as cli_main
+from viewsel_ros.vision.alignment import ViewAlignment
+from viewsel_ros.bundle import Bundle, load_model
+from viewsel_ros.cli.main import main as cli_main
 from viewsel_ros.nodes.ros import image_to_rgb, stamp_ns
 from viewsel_ros.nodes.verifier import VerifierNode
-from viewsel_ros.sim.drawn import DrawnRig, default_views
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from forestbundle import make_forest_bundle  # noqa: E402
@@ -134,7 +134,7 @@ def test_heatmap_of_the_ocv_image_follows_each_verdict(forest):
         got = image_to_rgb(msg)
         assert len(np.unique(got.reshape(-1, 3), axis=0)) > 100  # a coloured map, not a flat image
         assert not np.array_equal(got, images[ocv])  # drawn over the image, not the image itself
-        want = VerifierModel(forest["bundle"]).heatmap_overlay(ocv, images[ocv])
+        want = load_model(forest["bundle"]).heatmap_overlay(ocv, images[ocv])
         assert np.array_equal(got, want)
 
         # the verify service's verification gets its heat map too
@@ -170,7 +170,7 @@ def test_bad_publish_heatmap_start_value_is_refused(forest):
 
 
 def test_svm_bundle_has_no_heatmap_topic(forest, svm_bundle):
-    assert not VerifierModel(svm_bundle).has_heatmaps
+    assert not load_model(svm_bundle).has_heatmaps
     with world(svm_bundle, forest["images"]) as (verifier, ex, viewer):
         assert verifier._heatmap_pub is None and ex.count_publishers("heatmap") == 0
         ex.trigger("svm1")

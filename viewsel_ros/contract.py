@@ -26,7 +26,7 @@ from typing import Any, Generic, TypeVar
 
 import yaml
 
-from .errors import ConfigError
+from viewsel_ros.errors import ConfigError
 
 DEFAULT_TRIGGER_TOPIC = "/viewsel/task_done"
 DEFAULT_OUTCOME_TOPIC = "/viewsel/outcome"
@@ -204,10 +204,9 @@ class ViewsConfig:
 
     def save(self, path: str | Path) -> None:
         """Write the views file as YAML (atomically)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(yaml.safe_dump(self.to_dict(), sort_keys=False), encoding="utf-8")
-        tmp.replace(path)
+        from viewsel_ros.fsutil import atomic_write
+
+        atomic_write(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
 
 
 def _check_unique(values: list[str], source: str, what: str) -> None:

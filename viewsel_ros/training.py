@@ -10,18 +10,18 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .contract import ViewsConfig, load_labels_csv
-from .dataset import EXAMPLES_PER_VIEW, Dataset, build_dataset
-from .errors import ConfigError
+from viewsel_ros.contract import ViewsConfig, load_labels_csv
+from viewsel_ros.vision.dataset import EXAMPLES_PER_VIEW, Dataset, build_dataset
+from viewsel_ros.errors import ConfigError
+from viewsel_ros.progress import Progress
 
-Progress = Callable[[int, int, str], None]
 
 DEFAULT_FEATURES = "pooled"
 DETECTORS = ("svm", "forest")
@@ -78,9 +78,9 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
     Raises:
         ViewselError: any contract, bag, image or backbone problem (see those modules).
     """
-    from .backbone import DEFAULT_BACKBONE, Backbone, get_spec
-    from .bags import TrialReader
-    from .features import FeatureExtractor
+    from viewsel_ros.vision.backbone import DEFAULT_BACKBONE, Backbone, get_spec
+    from viewsel_ros.io.bags import TrialReader
+    from viewsel_ros.vision.features import FeatureExtractor
 
     t0 = time.perf_counter()
     config = ViewsConfig.load(opts.views) if opts.views else None
@@ -110,8 +110,8 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
 def _fit_alignments(reader: Any, config: ViewsConfig, opts: LoadOptions, progress: Progress | None
                     ) -> dict[str, tuple[Any, str]]:
     """First pass: each view's ECC reference and common crop from the first ``align_trials`` trials."""
-    from .alignment import fit_alignment
-    from .errors import DataError
+    from viewsel_ros.vision.alignment import fit_alignment
+    from viewsel_ros.errors import DataError
 
     with_roi = [v.name for v in config.views if v.roi is not None]
     if with_roi:
@@ -191,7 +191,7 @@ def kinds_for(detectors: Sequence[str], vector_kinds: Sequence[str] = (DEFAULT_F
 
 def _heatmap_entry(loaded: Loaded, static: dict[str, Any], views_order: Sequence[str]) -> dict[str, Any] | None:
     """The report's ``heatmaps``: out-of-fold forest heat maps of the example trials."""
-    from .heatmap import backbone_box
+    from viewsel_ros.vision.overlay import backbone_box
 
     ds = loaded.dataset
     heat = static.get("_heat") or {}
@@ -245,7 +245,7 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
             (ActiveSelector, info)}}`` (info of the forest holds the all-trial forests), so
             :func:`train` does not fit them again.
     """
-    from .evaluation import build_report, evaluate_active, evaluate_static, make_splits
+    from viewsel_ros.evaluate.cv import build_report, evaluate_active, evaluate_static, make_splits
 
     ds = loaded.dataset
     detectors = detector_names(list(detectors))
@@ -357,9 +357,9 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     ``detector`` may name several (``"all"``, ``"svm,forest"``): all are evaluated on the same
     paired splits and the bundle keeps the one whose chosen mode has the highest nested accuracy
     (:func:`choose_detector`; the reason is in the manifest's ``training.mode``)."""
-    from .bundle import Bundle
-    from .detectors import SVMDetector
-    from .evaluation import _forest_settings
+    from viewsel_ros.bundle import Bundle
+    from viewsel_ros.learn.svm import SVMDetector
+    from viewsel_ros.evaluate.cv import _forest_settings
 
     names = detector_names(detector)
     vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES]
@@ -379,7 +379,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
         if fitted is not None:
             forests = fitted[1]["forests"]
         else:
-            from .forest import DiscriminativeForest
+            from viewsel_ros.learn.forest import DiscriminativeForest
 
             X = ds.X(FOREST_FEATURES)
             forests = [DiscriminativeForest(**params).fit(X[:, j], ds.labels) for j in range(len(ds.views))]

@@ -106,10 +106,10 @@ from rclpy.task import Future
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 
-from ..contract import View, ViewsConfig
-from ..errors import ImageError
-from ..images import check_image_fields, compressed_kind
-from .ros import (set_up_or_destroy, EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
+from viewsel_ros.contract import View, ViewsConfig
+from viewsel_ros.errors import ImageError
+from viewsel_ros.io.images import check_image_fields, compressed_kind
+from viewsel_ros.nodes.ros import (set_up_or_destroy, EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
                   positive, run_node, sleep, stamp_ns, to_stamp, validate_on_set, wait_for)
 
 NODE_NAME = "viewsel_collector"

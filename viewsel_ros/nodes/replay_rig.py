@@ -58,7 +58,7 @@ Services
 
 Memory
     Only the current trial is held (its image messages); the bags are streamed with a lazily
-    iterated :class:`viewsel_ros.bags.TrialReader`, restarted for ``loop``.
+    iterated :class:`viewsel_ros.io.bags.TrialReader`, restarted for ``loop``.
 
 Validating a bundle against held-out recordings (moving camera; a fixed rig leaves out
 ``camera_topic`` on both)::
@@ -90,12 +90,12 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
-from ..bags import TrialReader
-from ..contract import Pose, Trial, View, ViewsConfig, load_labels_csv
-from ..errors import ViewselError
-from ..images import encode_compressed, encode_image
-from .collector import as_string_list, string_list
-from .ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
+from viewsel_ros.io.bags import TrialReader
+from viewsel_ros.contract import Pose, Trial, View, ViewsConfig, load_labels_csv
+from viewsel_ros.errors import ViewselError
+from viewsel_ros.io.images import encode_compressed, encode_image
+from viewsel_ros.nodes.collector import as_string_list, string_list
+from viewsel_ros.nodes.ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
                   pose_stamped, positive, run_node, sleep, to_stamp, validate_on_set)
 
 NODE_NAME = "viewsel_replay_rig"

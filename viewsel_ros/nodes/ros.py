@@ -21,8 +21,8 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header
 
-from ..contract import Pose
-from ..images import encode_compressed, encode_image, msg_to_rgb
+from viewsel_ros.contract import Pose
+from viewsel_ros.io.images import encode_compressed, encode_image, msg_to_rgb
 
 RELIABILITY = {"best_effort": ReliabilityPolicy.BEST_EFFORT, "reliable": ReliabilityPolicy.RELIABLE}
 DURABILITY = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
@@ -256,7 +256,7 @@ def declare_image_output(node: Node, **kwargs: Any) -> tuple[str, str]:
     """Declare a rig's ``image_type`` (raw | compressed) and ``encoding`` (empty = rgb8 / jpeg)
     parameters; returns (image_type, encoding). An encoding that does not fit the type raises
     ``ValueError`` naming both."""
-    from ..images import COMPRESSED_FORMATS, RAW_ENCODINGS
+    from viewsel_ros.io.images import COMPRESSED_FORMATS, RAW_ENCODINGS
 
     image_type = declare(node, "image_type", "raw", "published image type: raw | compressed",
                          check=one_of("raw", "compressed"), **kwargs)
@@ -324,7 +324,7 @@ def run_node(factory: Callable[..., Node], args: list[str] | None = None) -> int
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from ..errors import ViewselError
+    from viewsel_ros.errors import ViewselError
 
     def interrupt(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt

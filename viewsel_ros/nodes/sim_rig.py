@@ -112,10 +112,10 @@ from sensor_msgs.msg import CompressedImage, Image
 from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
-from ..contract import Pose
-from ..errors import ViewselError
-from .replay_rig import pose_distance
-from .ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
+from viewsel_ros.contract import Pose
+from viewsel_ros.errors import ViewselError
+from viewsel_ros.nodes.replay_rig import pose_distance
+from viewsel_ros.nodes.ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
                   now_ns, one_of, pose_stamped, pose_to_msg, positive, rgb_to_compressed, rgb_to_image, run_node,
                   sleep, to_stamp, validate_on_set)
 
@@ -234,7 +234,7 @@ class SimRigNode(Node):
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
         self._declare_parameters()
-        from ..sim.generate import make_scene
+        from viewsel_ros.sim.generate import make_scene
 
         options = {"fine_classes": True} if self._fine_classes else {}
         self.scene = scene = make_scene(self._scene_name, seed=self._seed, width=self._width, height=self._height,
@@ -398,7 +398,7 @@ class SimRigNode(Node):
             tid = trial_id.strip() or f"{self._trial_prefix}_{index:04d}"
             scene = self.scene
             try:
-                from ..sim.generate import balancing_intent
+                from viewsel_ros.sim.generate import balancing_intent
 
                 intent = balancing_intent(self._labels) if self.get_parameter("balance").value else None
                 with scene.lock:

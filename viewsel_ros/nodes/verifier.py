@@ -122,11 +122,12 @@ from std_msgs.msg import ColorRGBA, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..bundle import VerifierModel
-from ..errors import ImageError
-from ..verification import ERROR, MODES, OK, STALE, WARN, AcquireFailed, Verdict, stale, verify
-from . import ros
-from .ros import (EVENT_QOS, LATCHED_QOS, Check, a_string, boolean, camera_qos, declare, image_to_rgb,
+from viewsel_ros.bundle import load_model
+from viewsel_ros.runtime.model import VerifierModel
+from viewsel_ros.errors import ImageError
+from viewsel_ros.runtime.verify import ERROR, MODES, OK, STALE, WARN, AcquireFailed, Verdict, stale, verify
+from viewsel_ros.nodes import ros
+from viewsel_ros.nodes.ros import (EVENT_QOS, LATCHED_QOS, Check, a_string, boolean, camera_qos, declare, image_to_rgb,
                   integer_in, non_negative, now_ns, one_of, pose_stamped, pose_to_msg, positive, probability,
                   rgb_to_image, sleep, stamp_ns, validate_on_set, wait_for)
 
@@ -213,7 +214,7 @@ class VerifierNode(Node):
             raise ValueError("parameter 'model_dir' is required: pass -p model_dir:=<bundle directory> "
                              "(made by `viewsel train ... --out DIR`)")
         self.model_dir = str(Path(str(model_dir)).expanduser())
-        self.model = VerifierModel(self.model_dir)
+        self.model = load_model(self.model_dir)
         bundle = self.model.bundle
         # one forward pass now, so that the first verification does not pay onnxruntime's first run
         warm = self.model.backbone.empty_batch(1)

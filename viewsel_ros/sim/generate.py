@@ -3,7 +3,7 @@
 ``generate("insertion", 40, "bags/insertion_40", seed=0)`` runs 40 trials of the scene and writes
 
 * ``bags/insertion_40`` — a rosbag2 directory (MCAP) that follows the recording contract exactly
-  (:class:`viewsel_ros.bags.ContractWriter`: per trial a trigger with ``frame_id`` =
+  (:class:`viewsel_ros.io.bags.ContractWriter`: per trial a trigger with ``frame_id`` =
   ``trial_NNNN``, one image per view, the outcome class name);
 * ``bags/insertion_40.views.yaml`` — the views file (names, topics, nominal camera poses in frame
   ``world``, the generic view flagged), a *sibling* of the bag directory so the bag directory stays
@@ -30,23 +30,24 @@ import argparse
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from ..contract import ViewsConfig
-from ..errors import BagError, ConfigError, ViewselError
-from .mujoco_rig import MujocoScene, require_mujoco
+from viewsel_ros.contract import ViewsConfig
+from viewsel_ros.errors import BagError, ConfigError, ViewselError
+from viewsel_ros.sim.scene import MujocoScene, require_mujoco
+from viewsel_ros.fsutil import atomic_write
+from viewsel_ros.progress import Progress
 
 #: Scene names accepted by :func:`make_scene` (``two-sided`` is accepted for ``two_sided``).
 SCENE_NAMES: tuple[str, ...] = ("insertion", "two_sided")
 #: Image formats :func:`generate` writes.
 IMAGE_FORMATS: tuple[str, ...] = ("jpeg", "png", "rgb8")
 
-Progress = Callable[[int, int, str], None]
 
 
 def scene_class(name: str) -> type[MujocoScene]:
@@ -60,10 +61,10 @@ def scene_class(name: str) -> type[MujocoScene]:
         raise ConfigError("--scene", f"unknown scene {name!r}", f"use one of {list(SCENE_NAMES)}")
     require_mujoco(f"scene {key!r}")
     if key == "insertion":
-        from .insertion import InsertionScene
+        from viewsel_ros.sim.insertion import InsertionScene
 
         return InsertionScene
-    from .two_sided import TwoSidedScene
+    from viewsel_ros.sim.two_sided import TwoSidedScene
 
     return TwoSidedScene
 
@@ -168,7 +169,7 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
         ConfigError: bad arguments, an unknown scene or option, MuJoCo missing.
         BagError: ``out`` or one of its sidecar files exists already.
     """
-    from ..bags import ContractWriter
+    from viewsel_ros.io.bags import ContractWriter
 
     t_start = time.perf_counter()
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
@@ -215,9 +216,7 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
         config.save(views_file)
         truth = _truth_document(sim, scene, seed, fmt, int(jpeg_quality), balance, out, views_file,
                                 states, counts, scene_options)
-        tmp = truth_file.with_name(truth_file.name + ".tmp")
-        tmp.write_text(yaml.safe_dump(truth, sort_keys=False, width=120, default_flow_style=None), encoding="utf-8")
-        tmp.replace(truth_file)
+        atomic_write(truth_file, yaml.safe_dump(truth, sort_keys=False, width=120, default_flow_style=None))
     finally:
         sim.close()
     return GeneratedBag(bag=out, views_file=views_file, truth_file=truth_file, config=config, scene=sim.key,
@@ -286,7 +285,7 @@ def write_montage(scene: str, path: str | Path, *, seed: int = 0, trial: int = 0
     """
     import cv2
 
-    from .mujoco_rig import montage
+    from viewsel_ros.sim.scene import montage
 
     with make_scene(scene, seed=seed, width=width, height=height, **dict(scene_options or {})) as sim:
         state = sim.run_trial(trial, **trial_options)  # type: ignore[attr-defined]
@@ -345,7 +344,7 @@ def run_from_args(args: argparse.Namespace) -> GeneratedBag:
     Raises:
         ViewselError: bad arguments, an existing output, MuJoCo missing.
     """
-    from ..cli import ProgressBar
+    from viewsel_ros.progress import ProgressBar
 
     options = {"fine_classes": True} if args.fine_classes else {}
     bar = ProgressBar("simulate")

@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from .mujoco_rig import (
+from viewsel_ros.errors import ConfigError
+from viewsel_ros.sim.scene import (
     CLUTTER_KINDS,
     ClutterItem,
     ClutterPool,
@@ -56,7 +56,7 @@ from .mujoco_rig import (
     visual_xml,
     wood_texture,
 )
-from .mujoco_rig import mujoco as _mj
+from viewsel_ros.sim.scene import mujoco as _mj
 
 #: Half width of the leg's square section (m).
 LEG_HALF = 0.02
@@ -339,7 +339,7 @@ class InsertionScene(MujocoScene):
         ground-truth file records reproduces trial ``i`` of that bag exactly.
 
         Args:
-            index: trial number (selects the random stream, :func:`~viewsel_ros.sim.mujoco_rig.trial_rng`).
+            index: trial number (selects the random stream, :func:`~viewsel_ros.sim.scene.trial_rng`).
             intent: ``"success"``/``"failure"``/``None`` (drawn 50/50).
             offset_mm: start offset (x, y) of the leg's bottom centre (the tilt pivot) from the hole centre.
             tilt_deg, tilt_dir_deg: start tilt and its direction (about the vertical).

@@ -31,8 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError
-from .mujoco_rig import (
+from viewsel_ros.errors import ConfigError
+from viewsel_ros.sim.scene import (
     CLUTTER_KINDS,
     ClutterItem,
     ClutterPool,
@@ -52,7 +52,7 @@ from .mujoco_rig import (
     tile_texture,
     visual_xml,
 )
-from .mujoco_rig import mujoco as _mj
+from viewsel_ros.sim.scene import mujoco as _mj
 
 #: Handle centre (x, |y|, z) in the car frame (m); the handle is a bar along x.
 HANDLE = (0.02, 0.176, 0.15)

@@ -33,7 +33,7 @@ import numpy as np
 from viewsel_ros.errors import BackboneError, ConfigError, ImageError
 
 #: Folder of the model files inside the installed Python package.
-PACKAGE_MODELS_DIR = Path(__file__).resolve().parent / "models"
+PACKAGE_MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Name of the ament package whose ``share/<name>/models`` also holds the model files.
 AMENT_PACKAGE = "viewsel_ros"
 
@@ -372,7 +372,7 @@ class Backbone:
             desc = (f"{rgb.dtype} array of shape {rgb.shape}" if isinstance(rgb, np.ndarray)
                     else type(rgb).__name__)
             raise ImageError("backbone input image", f"expected a uint8 (H, W, 3) RGB array, got {desc}",
-                             "convert the image with viewsel_ros.images before feature extraction")
+                             "convert the image with viewsel_ros.io.images before feature extraction")
         height, width = rgb.shape[:2]
         if height == 0 or width == 0:
             raise ImageError("backbone input image", f"image is empty ({height}x{width})",

@@ -1,6 +1,6 @@
 """Numpy-only prediction and heat maps of a discriminative random forest (``viewsel.forest/1`` arrays).
 
-The estimator that *learns* these arrays is :class:`viewsel_ros.forest.DiscriminativeForest`; it
+The estimator that *learns* these arrays is :class:`viewsel_ros.learn.forest.DiscriminativeForest`; it
 predicts through :class:`ForestRuntime` on the very same arrays, so a bundle's forest gives at run
 time exactly what it gave in training. Nothing in this module's import chain imports scikit-learn
 (``viewsel_ros.errors`` is its only package import).
@@ -28,7 +28,7 @@ Heat map (the paper's definition, section III-A)
     The weight of a cell is the sum, over every tree and every split on the image's path through it
     whose patch covers the cell, of that split's probability of the chosen class (its positive group
     probability if the class is in the group, else one minus it). :meth:`ForestRuntime.heatmap`
-    gives it on the cell grid; :mod:`viewsel_ros.heatmap` maps it onto image pixels.
+    gives it on the cell grid; :mod:`viewsel_ros.viz.heatmaps` maps it onto image pixels.
 
 Arrays (``viewsel.forest/1``; plain numeric or unicode arrays, no object dtype, ``allow_pickle=False``)
     ``format`` str; ``classes`` (k,) unicode; ``n_channels`` and ``grid_size`` int scalars;
@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import BundleError, DataError
+from viewsel_ros.errors import BundleError, DataError
 
 __all__ = [
     "FOREST_ARRAYS_FORMAT",

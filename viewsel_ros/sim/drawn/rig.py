@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..contract import Pose, View, ViewsConfig
+from viewsel_ros.contract import Pose, View, ViewsConfig
 
 WIDTH, HEIGHT = 320, 240
 
@@ -192,7 +192,7 @@ def write_drawn_bag(path, trials: int = 40, seed: int = 0, *, views: list[DrawnV
     Returns:
         (views config, list of per-trial :class:`DrawnTrialState`).
     """
-    from ..bags import ContractWriter
+    from viewsel_ros.io.bags import ContractWriter
 
     rig = DrawnRig(views, occlusion_rate=occlusion_rate, seed=seed)
     config = views_config(rig.views)

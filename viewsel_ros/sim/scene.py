@@ -10,7 +10,7 @@ view (with the trial's small camera-pose jitter and pixel noise).
 
 Camera poses
     A :class:`~viewsel_ros.contract.Pose` in a views file is the pose of a camera body in the
-    REP-103 convention used everywhere in the project (:func:`viewsel_ros.sim.drawn.look_at_quaternion`):
+    REP-103 convention used everywhere in the project (:func:`viewsel_ros.sim.drawn.rig.look_at_quaternion`):
     +x is the optical axis (forward), +y points left in the image, +z up. A MuJoCo camera looks
     along its -z axis with +y up and +x to the right, so its rotation matrix is
     ``R_mj = R_body @ BODY_TO_MUJOCO_CAMERA`` (:func:`pose_to_mujoco`).
@@ -47,9 +47,10 @@ from typing import Any, ClassVar
 import cv2
 import numpy as np
 
-from ..contract import Pose, View, ViewsConfig
-from ..errors import ConfigError
-from .drawn import look_at_quaternion, rotation_matrix_to_quaternion
+from viewsel_ros.contract import Pose, View, ViewsConfig
+from viewsel_ros.fsutil import png_bytes
+from viewsel_ros.errors import ConfigError
+from viewsel_ros.sim.drawn.rig import look_at_quaternion, rotation_matrix_to_quaternion
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("EGL_PLATFORM", "surfaceless")
@@ -341,14 +342,6 @@ def photo_texture(name: str, dark: Sequence[int], light: Sequence[int], size: in
         grey = grey.mean(axis=2)
     grey = cv2.resize(grey, (size, size), interpolation=cv2.INTER_AREA) / 255.0
     return _tint(grey, dark, light)
-
-
-def png_bytes(rgb: np.ndarray) -> bytes:
-    """PNG file contents of an RGB uint8 image (for MuJoCo's in-memory assets)."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    if not ok:  # pragma: no cover
-        raise ConfigError("texture", "cannot encode a texture as PNG", "")
-    return buf.tobytes()
 
 
 # =========================================================================== scene base class

@@ -41,8 +41,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..contract import Pose, View, ViewsConfig
-from .drawn import look_at_quaternion
+from viewsel_ros.contract import Pose, View, ViewsConfig
+from viewsel_ros.sim.drawn.rig import look_at_quaternion
 
 SIZE = 240
 SUCCESS, FAILURE = "success", "failure"
@@ -286,13 +286,13 @@ def write_two_sided_bag(path: str | Path, trials: int = 48, seed: int = 0, *,
         trials: number of trials (multiples of 4 balance every outcome x side combination).
         seed: seed of everything random.
         views: the cameras (default: :func:`default_views`).
-        image_format: as :class:`viewsel_ros.bags.ContractWriter`.
+        image_format: as :class:`viewsel_ros.io.bags.ContractWriter`.
         progress: ``progress(done, total, trial id)`` after each trial.
 
     Returns:
         (views config, list of per-trial :class:`TwoSidedState`).
     """
-    from ..bags import ContractWriter
+    from viewsel_ros.io.bags import ContractWriter
 
     scene = TwoSidedScene(views, seed=seed)
     config = views_config(scene.views)

@@ -20,7 +20,7 @@ interest first) into float32 feature vectors of one or more kinds:
 
 ``fmap`` (62720-d = 1280 x 7 x 7)
     The map itself, flattened in C order (channel, row, column): the input of the
-    discriminative random forest (:mod:`viewsel_ros.forest`), which pools its own random patches
+    discriminative random forest (:mod:`viewsel_ros.learn.forest`), which pools its own random patches
     of it. 245 kB per image as float32: 20 views x 40 trials hold ~200 MB, 20 x 1000 ~5 GB, so
     load it only for the forest.
 
@@ -50,14 +50,14 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
-from viewsel_ros.backbone import Backbone
+from viewsel_ros.vision.backbone import Backbone
+from viewsel_ros.fsutil import atomic_write
 from viewsel_ros.errors import ConfigError, ContractError, ImageError
 
 #: The feature kinds a :class:`FeatureExtractor` can produce.
@@ -163,7 +163,7 @@ def _check_image(image: object, where: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
         desc = f"a {image.dtype} array of shape {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
         raise ImageError(where, f"expected a uint8 (H, W, 3) RGB image, got {desc}",
-                         "decode images with viewsel_ros.images before feature extraction")
+                         "decode images with viewsel_ros.io.images before feature extraction")
     if image.shape[0] == 0 or image.shape[1] == 0:
         raise ImageError(where, f"image is empty ({image.shape[1]}x{image.shape[0]})",
                          "check the recording")
@@ -207,7 +207,7 @@ class FeatureExtractor:
     Not thread-safe: one extractor owns one batch buffer.
 
     Args:
-        backbone: a loaded :class:`~viewsel_ros.backbone.Backbone`.
+        backbone: a loaded :class:`~viewsel_ros.vision.backbone.Backbone`.
         kinds: which of :data:`FEATURE_KINDS` to return.
         batch_size: images per onnxruntime call.
         cache_dir: directory of the feature-map cache, or None for no cache.
@@ -533,23 +533,11 @@ class FeatureExtractor:
         else:
             arrays = {"dense": flat.reshape(fmap.shape)}
         arrays["shape"] = np.asarray(fmap.shape, dtype=np.int64)
-        tmp_name = None
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=path.parent)
-            with os.fdopen(fd, "wb") as handle:
-                np.savez(handle, **arrays)
-            os.replace(tmp_name, path)
-            tmp_name = None
+            atomic_write(path, lambda fh: np.savez(fh, **arrays))
         except OSError as exc:
             warnings.warn(f"cannot write feature cache entry {path} ({exc}); continuing without it",
                           FeatureCacheWarning, stacklevel=4)
-        finally:
-            if tmp_name is not None:
-                try:
-                    os.unlink(tmp_name)
-                except OSError:
-                    pass
 
     def __repr__(self) -> str:
         return (f"FeatureExtractor({self.backbone.spec.name!r}, kinds={self.kinds}, "

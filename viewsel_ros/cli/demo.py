@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import ViewselError
+from viewsel_ros.errors import ViewselError
 
 
 @dataclass
@@ -46,10 +46,12 @@ class LiveRow:
 
 def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10, detector: str = "svm",
              repeats: int | None = None, trees: int | None = None) -> int:
-    from .cli import ProgressBar, _write_json, summarize_report
-    from .report import write_html
-    from .sim.generate import generate, sidecar_paths
-    from .training import LoadOptions, default_cache_dir, detector_names, kinds_for, load_dataset, train
+    from viewsel_ros.cli.summary import summarize_report
+    from viewsel_ros.fsutil import write_json
+    from viewsel_ros.progress import ProgressBar
+    from viewsel_ros.viz.report import write_html
+    from viewsel_ros.sim.generate import generate, sidecar_paths
+    from viewsel_ros.training import LoadOptions, default_cache_dir, detector_names, kinds_for, load_dataset, train
 
     detectors = detector_names(detector)
     forest = "forest" in detectors
@@ -91,7 +93,7 @@ def run_demo(out: Path, trials: int = 40, seed: int = 0, live_trials: int = 10, 
                                   forest_params={"n_estimators": int(trees)} if trees else None, progress=bar)
     finally:
         bar.close()
-    _write_json(out / "report.json", report)
+    write_json(out / "report.json", report)
     write_html(out / "report.html", report, loaded.config, loaded.dataset.examples,
                title="viewsel report — simulated insertion rig (demo)")
     print(summarize_report(report), flush=True)
@@ -139,10 +141,10 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
     from sensor_msgs.msg import Image
     from std_srvs.srv import Trigger
 
-    from .nodes.harness import LiveHarness
-    from .nodes.ros import EVENT_QOS
-    from .nodes.sim_rig import SimRigNode
-    from .nodes.verifier import VerifierNode
+    from viewsel_ros.nodes.harness import LiveHarness
+    from viewsel_ros.nodes.ros import EVENT_QOS
+    from viewsel_ros.nodes.sim_rig import SimRigNode
+    from viewsel_ros.nodes.verifier import VerifierNode
 
     rows: list[LiveRow] = []
     with LiveHarness() as h:
@@ -170,7 +172,7 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
                     heatmaps[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = msg
                     arrived.notify_all()
 
-            from .nodes.verifier import HEATMAP_QOS
+            from viewsel_ros.nodes.verifier import HEATMAP_QOS
 
             client.create_subscription(Image, "heatmap", on_heatmap, HEATMAP_QOS)
         run_trial = client.create_client(Trigger, "run_trial")
@@ -212,8 +214,8 @@ def run_live(model_dir: Path, *, live_trials: int, seed: int, scene: str = "inse
 def _save_heatmap(heatmaps: dict, arrived: threading.Condition, stamp: int, path: Path,
                   timeout_s: float = 10.0) -> str:
     """Wait for the heat map stamped ``stamp`` and write it as PNG; "" if none came."""
-    from .heatmap import write_png
-    from .nodes.ros import image_to_rgb
+    from viewsel_ros.vision.overlay import write_png
+    from viewsel_ros.nodes.ros import image_to_rgb
 
     with arrived:
         arrived.wait_for(lambda: stamp in heatmaps, timeout=timeout_s)

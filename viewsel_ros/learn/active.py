@@ -1,18 +1,12 @@
-"""Viewpoint selection (paper section III-C).
+"""Active viewpoint selection (paper III-C.2, IOV -> OCV, Algorithms 1 and 2).
 
-* Static selection (III-C.1): rank the views by cross-validated accuracy and always use the top
-  one. :func:`rank_views` / :func:`choose_view` are the one implementation of "choose a view"; the
-  nested cross-validation in :mod:`viewsel_ros.evaluation` calls :func:`choose_view` on each outer
-  training part, and :class:`StaticSelector` uses :func:`rank_views` on the whole data set.
-* Active selection (III-C.2, IOV -> OCV, Algorithms 1 and 2): :class:`ActiveSelector` learns
-  the information-optimizing view (IOV) and, per view v, a linear SVM ``S_{v,iov}`` that predicts
-  from the IOV image whether v's failure detector will be right; at test time the view with the
-  largest margin is the outcome-classification view (OCV). Its prediction math lives in
-  :mod:`viewsel_ros.linear` (numpy only, shared with the runtime). :func:`oof_correctness` makes
-  its labels. Beyond the paper, the same ranking drives a sequential fallback
-  (:func:`fallback_predict`, re-exported from :mod:`viewsel_ros.linear`).
-* Choosing the mode: :func:`select_mode` / :func:`choose_mode` (static, active or active+fallback)
-  from paired nested-CV figures.
+:class:`ActiveSelector` learns the information-optimizing view (IOV) and, per view v, a linear
+SVM ``S_{v,iov}`` that predicts from the IOV image whether v's failure detector will be right; at
+test time the view with the largest margin is the outcome-classification view (OCV). Its labels
+are the detectors' out-of-fold correctness (:func:`majority_correct` reduces repeats). Its
+prediction math lives in :mod:`viewsel_ros.runtime.active` (numpy only, shared with the runtime).
+Beyond the paper, the same ranking drives a sequential fallback whose thresholds are chosen here
+on out-of-fold probabilities with the one fallback rule (:mod:`viewsel_ros.runtime.fallback`).
 """
 
 from __future__ import annotations
@@ -24,137 +18,27 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.model_selection import RepeatedKFold
 
-from .detectors import _platt, fold_grams_views, solve_shared_grams, standardize_stats
-from .errors import BundleError, ConfigError, DataError
-from .linear import (
+from viewsel_ros.errors import BundleError, ConfigError, DataError
+from viewsel_ros.learn.smo import fold_grams_views, platt, solve_shared_grams, standardize_stats
+from viewsel_ros.runtime.active import (
     ACTIVE_ARRAYS_FORMAT,
     DEGENERATE_SCORE,
-    FUSIONS,
     ActiveRuntime,
-    _used_from_path,
     check_active_arrays,
-    fallback_path,
-    fallback_predict,
     rank_by_scores,
 )
+from viewsel_ros.runtime.fallback import FUSIONS, fallback_path, views_used
 
 __all__ = [
     "DEFAULT_THRESHOLD",
     "IOV_CRITERIA",
-    "MODES",
     "SCORES",
     "THRESHOLD_GRID",
     "ActiveSelector",
-    "StaticSelector",
-    "choose_mode",
-    "choose_view",
-    "fallback_predict",
     "majority_correct",
-    "oof_correctness",
-    "rank_views",
-    "select_mode",
 ]
 
-# Accuracies are ratios of counts; rounding before comparing makes equal counts tie exactly
-# whatever the order of the floating-point sums that produced them.
-_TIE_DECIMALS = 12
 
-
-def rank_views(scores: Sequence[float] | np.ndarray, stds: Sequence[float] | np.ndarray | None = None) -> np.ndarray:
-    """View indices, best first: highest score, then lowest std, then lowest index.
-
-    Args:
-        scores: (n,) cross-validated accuracy of each view.
-        stds: (n,) spread of each view's accuracy (std across repeats); ``None`` means all equal.
-
-    Returns:
-        (n,) int array of view indices.
-
-    Raises:
-        DataError: no views, mismatched lengths or non-finite scores.
-    """
-    s = np.asarray(scores, dtype=np.float64).ravel()
-    if s.size == 0:
-        raise DataError("view selection", "there are no views to choose from", "give at least one view")
-    sd = np.zeros_like(s) if stds is None else np.asarray(stds, dtype=np.float64).ravel()
-    if sd.shape != s.shape:
-        raise DataError("view selection", f"{s.size} scores but {sd.size} stds", "pass one std per view")
-    if not (np.isfinite(s).all() and np.isfinite(sd).all()):
-        raise DataError("view selection", "scores or stds contain NaN or infinity", "check the CV results")
-    idx = np.arange(s.size)
-    # np.lexsort sorts by the last key first.
-    return np.lexsort((idx, np.round(sd, _TIE_DECIMALS), -np.round(s, _TIE_DECIMALS))).astype(np.intp)
-
-
-def choose_view(scores: Sequence[float] | np.ndarray, stds: Sequence[float] | np.ndarray | None = None) -> int:
-    """The static choice: index of the best view by :func:`rank_views`."""
-    return int(rank_views(scores, stds)[0])
-
-
-class StaticSelector(BaseEstimator):
-    """Static viewpoint selection: rank views by repeated stratified k-fold CV accuracy.
-
-    Args:
-        detector: detector name known to :mod:`viewsel_ros.evaluation` (``"svm"``) or an
-            unfitted scikit-learn classifier.
-        C: SVM regularisation (``detector="svm"``).
-        tol: SVM solver tolerance.
-        folds, repeats, seed: the CV protocol used when ``fit`` gets no ``splits``.
-
-    Attributes:
-        classes_: sorted class names.
-        scores_: (n_views,) mean CV accuracy of each view.
-        stds_: (n_views,) std of each view's accuracy across repeats.
-        ranking_: (n_views,) view indices, best first (ties: lower std, then view order).
-        best_view_: index of the chosen view.
-        predictions_: the :class:`~viewsel_ros.evaluation.ViewPredictions` behind the scores.
-    """
-
-    def __init__(self, detector: Any = "svm", C: float = 1.0, tol: float = 1e-3, folds: int = 10,
-                 repeats: int = 10, seed: int = 0) -> None:
-        self.detector = detector
-        self.C = C
-        self.tol = tol
-        self.folds = folds
-        self.repeats = repeats
-        self.seed = seed
-
-    def fit(self, X: np.ndarray, y: Any, splits: Sequence[tuple[np.ndarray, np.ndarray]] | None = None
-            ) -> StaticSelector:
-        """Cross-validate every view and rank them.
-
-        Args:
-            X: (m, n_views, D) features.
-            y: (m,) class names.
-            splits: ``(train, test)`` folds (default ``make_splits(y, folds, repeats, seed)``).
-
-        Returns:
-            self.
-
-        Raises:
-            DataError: the data cannot support the protocol (see ``evaluation.make_splits``).
-        """
-        # evaluation imports this module (choose_view), so import it here, not at module level.
-        from .evaluation import cross_val_view_predictions, make_splits, view_scores
-
-        if splits is None:
-            splits = make_splits(y, folds=self.folds, repeats=self.repeats, seed=self.seed)
-        params = {"C": self.C, "tol": self.tol} if isinstance(self.detector, str) else None
-        vp = cross_val_view_predictions(X, y, splits, detector=self.detector, params=params)
-        acc, std = view_scores(vp)
-        self.classes_ = np.asarray(vp.classes, dtype=str)
-        self.scores_ = acc
-        self.stds_ = std
-        self.ranking_ = rank_views(acc, std)
-        self.best_view_ = int(self.ranking_[0])
-        self.predictions_ = vp
-        return self
-
-
-
-# ----------------------------------------------------------------------------------------------
-# Active viewpoint selection (paper III-C.2, Algorithms 1 and 2: IOV -> OCV) and the fallback
-# ----------------------------------------------------------------------------------------------
 #: Fallback thresholds tried on the training data (0: never fall back; 1.0: always use the whole
 #: budget, since a fused confidence stays below 1 - PROBA_FLOOR).
 THRESHOLD_GRID = (0.0, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99, 1.0)
@@ -166,8 +50,6 @@ IOV_CRITERIA = ("error", "ocv_accuracy")
 SCORES = ("margin", "calibrated")
 #: Memory budget (bytes) of one block of candidates' fold Gram matrices in ActiveSelector.fit.
 _GRAM_BLOCK_BYTES = 64 * 2**20
-#: Modes :func:`select_mode` chooses from, simplest first.
-MODES = ("static", "active", "active+fallback")
 
 
 def majority_correct(correct: Any, where: str = "correct") -> np.ndarray:
@@ -190,29 +72,6 @@ def majority_correct(correct: Any, where: str = "correct") -> np.ndarray:
     if c.ndim == 3:
         c = 2 * c.sum(axis=0) > c.shape[0]
     return np.ascontiguousarray(c)
-
-
-def oof_correctness(X_det: np.ndarray, y: Any, splits: Sequence[tuple[np.ndarray, np.ndarray]], *,
-                    detector: Any = "svm", params: Mapping[str, Any] | None = None,
-                    n_jobs: int | None = None) -> np.ndarray:
-    """The labels of Algorithm 1: was view v's detector right on trial i, out of fold.
-
-    A detector scored on its own training trials is (nearly) always right and the selector would
-    learn nothing, so every trial is judged by a detector trained without it.
-
-    Args:
-        X_det: (m, n, D) detector features.
-        y: (m,) class names.
-        splits: whole repeats of ``(train, test)`` folds over these m trials (``make_splits``).
-        detector, params, n_jobs: as :func:`viewsel_ros.evaluation.cross_val_view_predictions`.
-
-    Returns:
-        (m, n) bool, right in more than half the repeats (:func:`majority_correct`).
-    """
-    from .evaluation import cross_val_view_predictions  # evaluation imports this module
-
-    vp = cross_val_view_predictions(X_det, y, splits, detector=detector, params=params, n_jobs=n_jobs)
-    return majority_correct(vp.correct)
 
 
 def _check_iov_features(X: Any, where: str) -> np.ndarray:
@@ -321,7 +180,7 @@ class ActiveSelector(BaseEstimator):
         error_repeats: repeats of that estimate (a fresh shuffle each).
         threshold: ``"auto"`` (choose per budget, see above) or a fixed number.
         threshold_grid: thresholds ``"auto"`` chooses from.
-        fusion: fusion rule of the fallback (``"logsum"`` or ``"mean"``, see :mod:`viewsel_ros.linear`).
+        fusion: fusion rule of the fallback (``"logsum"`` or ``"mean"``, see :mod:`viewsel_ros.runtime.linear`).
         score: ``"margin"`` (the paper) or ``"calibrated"`` (see above).
         iov_criterion: ``"error"`` (the paper: mean cross-validated SVM error) or
             ``"ocv_accuracy"`` (see above).
@@ -555,7 +414,7 @@ class ActiveSelector(BaseEstimator):
                 # margins of folds whose training labels were one value are constants, not margins
                 ok = np.abs(s) < DEGENERATE_SCORE / 2
                 if ok.sum() >= 2 and np.unique(lab[ok, v]).size == 2:
-                    a[v], b[v] = _platt(s[ok], lab[ok, v])
+                    a[v], b[v] = platt(s[ok], lab[ok, v])
                 else:
                     r = (lab[:, v].sum() + 1.0) / (lab.shape[0] + 2.0)
                     a[v], b[v] = 0.0, float(np.log(r / (1.0 - r)))
@@ -593,7 +452,7 @@ class ActiveSelector(BaseEstimator):
         T = R * m
         thresholds = np.empty(n)
         for b in range(1, n + 1):
-            used = _used_from_path(path.confidence[None], grid[:, None], b)  # (G, T)
+            used = views_used(path.confidence[None], grid[:, None], b)  # (G, T)
             hits = right[np.arange(T)[None, :], used - 1].sum(axis=1)
             views = used.sum(axis=1)
             self.threshold_accuracy_[b - 1] = hits / T
@@ -601,7 +460,7 @@ class ActiveSelector(BaseEstimator):
             thresholds[b - 1] = grid[g]
         self.thresholds_ = thresholds
 
-    # -- prediction (Algorithm 2): the math is viewsel_ros.linear's
+    # -- prediction (Algorithm 2): the math is viewsel_ros.runtime.linear's
     def _check_fitted(self) -> None:
         if not hasattr(self, "coef_"):
             from sklearn.exceptions import NotFittedError
@@ -722,85 +581,3 @@ class ActiveSelector(BaseEstimator):
         return sel
 
 
-# ----------------------------------------------------------------------------------------------
-# Choosing the mode
-# ----------------------------------------------------------------------------------------------
-def _paired_gain(complex_accs: np.ndarray, simple_accs: np.ndarray) -> tuple[float, float]:
-    d = complex_accs - simple_accs
-    se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else 0.0
-    return float(d.mean()), se
-
-
-def _as_accs(a: Any, where: str) -> np.ndarray:
-    v = np.atleast_1d(np.asarray(a, dtype=np.float64)).ravel()
-    if v.size == 0 or not np.isfinite(v).all():
-        raise DataError(where, f"accuracies must be finite numbers, got {a!r}", "pass per-repeat nested accuracies")
-    return v
-
-
-def select_mode(static_accs: Any, active_accs: Any, fallback_accs: Mapping[Any, Any] | None = None, *,
-                margin: float = 0.01, z: float = 2.0) -> dict[str, Any]:
-    """Choose static, active or active+fallback from paired nested-CV accuracies, preferring simple.
-
-    The candidates are tried from the simplest (static: one image) to the most complex (active:
-    one or two images; active+fallback with budget 2, 3, ...: more images). A candidate replaces the
-    current choice only if its mean accuracy is at least that of every simpler candidate (also
-    the rejected ones: a more complex mode that is worse than a simpler one is never preferred)
-    and it beats the current choice by more than ``margin`` *and* by more than ``z`` standard
-    errors of the paired per-repeat differences (the same outer splits give every mode's accuracy
-    in every repeat, so the difference removes the split-to-split variation both modes share).
-    Why both: repeats reuse the same trials, so the standard error across repeats is optimistic and
-    alone would let a lucky +0.5 point win; a fixed margin alone ignores how noisy the data are.
-    One point is the smallest gain worth a second camera pose, and below one trial per repeat for
-    up to 100 trials. With one repeat (no standard error) only the margin applies.
-
-    Args:
-        static_accs: per-repeat nested accuracies of static selection (or one number).
-        active_accs: the same for active selection (same splits, same order).
-        fallback_accs: {budget: per-repeat accuracies} of active+fallback (budget 1 is active
-            itself and is ignored).
-        margin: smallest mean gain (accuracy fraction) that counts.
-        z: standard errors the mean gain must exceed.
-
-    Returns:
-        ``{"mode", "budget", "reason", "gains"}``: the mode, the fallback budget (1 unless
-        active+fallback), a one-sentence reason with the figures, and every comparison made.
-
-    Raises:
-        DataError: accuracies of different lengths or not finite.
-    """
-    s = _as_accs(static_accs, "select_mode: static")
-    a = _as_accs(active_accs, "select_mode: active")
-    cands: list[tuple[str, int, np.ndarray]] = [("active", 1, a)]
-    for b, accs in sorted((fallback_accs or {}).items(), key=lambda kv: int(kv[0])):
-        if int(b) >= 2:
-            cands.append(("active+fallback", int(b), _as_accs(accs, f"select_mode: fallback {b}")))
-    for name, _, v in cands:
-        if v.size != s.size:
-            raise DataError("select_mode", f"{name} has {v.size} accuracies but static has {s.size}",
-                            "pass per-repeat accuracies of the same outer splits")
-    cur_name, cur_b, cur = "static", 1, s
-    gains = []
-    reason = (f"static {100 * s.mean():.1f} %: no more complex mode beat it by > {100 * margin:.1f} points and "
-              f"> {z:g} paired standard errors")
-    best_simpler = float(s.mean())
-    for name, b, v in cands:
-        g, se = _paired_gain(v, cur)
-        label = name if name == "active" else f"{name} (budget {b})"
-        cur_label = cur_name if cur_name != "active+fallback" else f"{cur_name} (budget {cur_b})"
-        won = g > margin and g > z * se and float(v.mean()) >= best_simpler
-        best_simpler = max(best_simpler, float(v.mean()))
-        gains.append({"mode": name, "budget": b, "versus": cur_name, "versus_budget": cur_b, "gain": g, "se": se,
-                      "won": bool(won)})
-        if won:
-            reason = (f"{label} {100 * v.mean():.1f} % beats {cur_label} {100 * cur.mean():.1f} % by "
-                      f"{100 * g:.1f} points (paired SE {100 * se:.1f}; needs > {100 * margin:.1f} and > {z:g} SE)")
-            cur_name, cur_b, cur = name, b, v
-    return {"mode": cur_name, "budget": cur_b, "reason": reason, "gains": gains}
-
-
-def choose_mode(static_accs: Any, active_accs: Any, fallback_accs: Mapping[Any, Any] | None = None, *,
-                margin: float = 0.01, z: float = 2.0) -> tuple[str, str]:
-    """``(mode, reason)`` of :func:`select_mode` (``"static"``, ``"active"`` or ``"active+fallback"``)."""
-    r = select_mode(static_accs, active_accs, fallback_accs, margin=margin, z=z)
-    return r["mode"], r["reason"]

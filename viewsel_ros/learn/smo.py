@@ -1,15 +1,11 @@
-"""Per-view outcome detectors: a class-balanced linear SVM on standardized features.
+"""The batched SVM solver and the one Platt calibration fit.
 
-Two faces, one solver:
-
-* :class:`SVMDetector` is the public, scikit-learn style estimator (``fit`` / ``predict`` /
-  ``decision_function`` / ``predict_proba``) that the model bundle stores as plain arrays
-  (:meth:`SVMDetector.to_arrays`, :meth:`SVMDetector.from_arrays`). Its prediction math is
-  :mod:`viewsel_ros.linear`'s (numpy only, no scikit-learn import), which
-  :class:`~viewsel_ros.linear.LinearDetectorRuntime` uses at run time on the same arrays.
-* :func:`oof_decisions` is the fast "fit and predict many folds" path used by cross-validation:
-  it standardizes every fold on its own training rows, builds every fold's Gram matrix with a few
-  large matrix products, and solves all the folds' SVM duals at once.
+:func:`smo` is libsvm's algorithm (SMO with second-order working set selection, the same stopping
+rule and the same bias rule) vectorised over a batch of dual problems; it agrees with
+``SVC(kernel="linear", class_weight="balanced")`` to the solver tolerance (``test/test_detectors.py``)
+and every SVM of the package comes from it: the per-view detectors (:mod:`viewsel_ros.learn.svm`),
+the active selector's ``S_{v,c}`` (:mod:`viewsel_ros.learn.active`), the forest's node classifiers
+(:mod:`viewsel_ros.learn.forest`) and the cross-validation's fold fits.
 
 Why a dual solver of our own: the data have m (a few dozen trials) << D (1280 or 17920 features),
 so the SVM is solved in its dual on the m x m Gram matrix ``K = Z Z^T`` of the standardized
@@ -19,61 +15,43 @@ fit of 36 trials, almost all of it Python-side validation (libsvm itself takes ~
 (dual) costs ~1.5 ms. A nested 10 x 10 cross-validation of 20 views needs ~22 000 fits, so both
 would take 20-35 s on their own; :func:`oof_decisions` costs ~0.25 ms per fold *including* the
 fold's standardization, Gram matrix and prediction (``bench/bench_evaluate_core.py``).
-:func:`_smo` is libsvm's algorithm (SMO with second-order working set selection, the same
-stopping rule and the same bias rule) vectorised over a batch of problems;
-it agrees with ``SVC(kernel="linear", class_weight="balanced")`` to the solver tolerance (see
-``test/test_detectors.py``) and both faces use it, so CV figures and deployed detectors come from the
-same code.
 :func:`fold_grams`, :func:`fold_grams_views` and :func:`solve_shared_grams` expose the fold Gram
-matrices and the batched solver to callers that train many label vectors on shared features (the
-active selector's n SVMs per candidate view).
+matrices and the batched solver to callers that train many label vectors on shared features.
 
-Conventions: labels are class-name strings; ``classes_`` is sorted. Two classes use one decision
-function (positive means ``classes_[1]``); more classes use one-vs-rest, each binary problem
-balanced on its own (positives and negatives weigh the same in total). The hinge loss weight of a
-trial is ``C * n / (2 * n_its_side)`` (scikit-learn's ``class_weight="balanced"``).
+:func:`platt` is Platt scaling, batched and weighted: the one calibration fit.
+
+Conventions: two classes use one decision function (positive means ``classes[1]``); more classes
+use one-vs-rest, each binary problem balanced on its own. The hinge loss weight of a trial is
+``C * n / (2 * n_its_side)`` (scikit-learn's ``class_weight="balanced"``).
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.exceptions import ConvergenceWarning
-from sklearn.model_selection import StratifiedKFold
 
-from .errors import ConfigError, DataError
-from .linear import (
-    SVM_ARRAYS_FORMAT,
-    LinearDetectorRuntime,
-    check_detector_arrays,
-    decisions_to_index,
-    linear_decisions,
-    proba_from_decisions,
-    sigmoid,
-)
+from viewsel_ros.errors import ConfigError, DataError
 
 __all__ = [
-    "ARRAYS_FORMAT",
-    "SVMDetector",
-    "decisions_to_index",
+    "as_features_2d",
+    "balanced_C",
+    "binary_targets",
     "fold_grams",
     "fold_grams_views",
     "oof_decisions",
+    "platt",
+    "smo",
     "solve_shared_grams",
     "standardize_stats",
 ]
 
-#: Value of the ``format`` entry of :meth:`SVMDetector.to_arrays`.
-ARRAYS_FORMAT = SVM_ARRAYS_FORMAT
-
 _EPS = float(np.finfo(np.float64).eps)
 _TAU = 1e-12  # libsvm's TAU: curvature used when a pair's K_ii + K_jj - 2 K_ij <= 0
 _FAR = 1e300  # sentinel of masked entries in the SMO loop (finite, so 0 * _FAR == 0)
-_CALIBRATIONS = ("sigmoid", "none")
 # Memory budget (bytes) of one block of folds' Gram matrices in the fast path.
 _BLOCK_BYTES = 64 * 2**20
 # Largest trial count for which fold Gram matrices are built from pair products (see _fold_kernels).
@@ -81,7 +59,7 @@ _PAIR_MAX_TRIALS = 128
 
 
 # ----------------------------------------------------------------------------- helpers
-def _as_2d(X: Any, where: str) -> np.ndarray:
+def as_features_2d(X: Any, where: str) -> np.ndarray:
     """Validate a (n, D) feature matrix of finite numbers; return it as C-contiguous float64."""
     try:
         A = np.asarray(X, dtype=np.float64)
@@ -127,14 +105,14 @@ def standardize_stats(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, _scale_from_var(var, mean, X.shape[0])
 
 
-def _binary_targets(y_idx: np.ndarray, n_classes: int) -> np.ndarray:
+def binary_targets(y_idx: np.ndarray, n_classes: int) -> np.ndarray:
     """±1 targets per output: (n_outputs, n). Two classes: +1 for class 1; else one-vs-rest."""
     if n_classes == 2:
         return np.where(y_idx == 1, 1.0, -1.0)[None, :]
     return np.where(y_idx[None, :] == np.arange(n_classes)[:, None], 1.0, -1.0)
 
 
-def _balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
+def balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
     """Per-trial box constraint ``C * n / (2 n_side)`` (0 on padding). ypm, valid: (P, n)."""
     pos = ((ypm > 0) & valid).sum(axis=1, keepdims=True).astype(np.float64)
     neg = ((ypm < 0) & valid).sum(axis=1, keepdims=True).astype(np.float64)
@@ -145,7 +123,7 @@ def _balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solver
-def _smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
+def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
          tol: float, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Solve a batch of C-SVM duals (libsvm's SMO, second-order working set selection).
 
@@ -375,12 +353,12 @@ def _solve_folds(Ktr: list[np.ndarray], Kte: list[np.ndarray], y_tr: list[np.nda
         nb = K.shape[0]
         Kb[b, :nb, :nb] = K
         valid_f[b, :nb] = True
-        ypm[b, :, :nb] = _binary_targets(yy, n_classes)
+        ypm[b, :, :nb] = binary_targets(yy, n_classes)
     ypm = ypm.reshape(B * n_out, nmax)
     valid = np.repeat(valid_f, n_out, axis=0)
-    Cb = _balanced_C(ypm, valid, C)
+    Cb = balanced_C(ypm, valid, C)
     kof = np.repeat(np.arange(B), n_out)
-    alpha, b0 = _smo(Kb, kof, ypm, Cb, valid, tol)
+    alpha, b0 = smo(Kb, kof, ypm, Cb, valid, tol)
     coef = (alpha * ypm).reshape(B, n_out, nmax)
     b0 = b0.reshape(B, n_out)
     out = []
@@ -416,7 +394,7 @@ def oof_decisions(X: np.ndarray, y_idx: np.ndarray, n_classes: int,
         DataError: bad shapes, non-finite features, or a fold whose training part lacks a class.
     """
     where = "cross-validation"
-    Xf = _as_2d(X, where)
+    Xf = as_features_2d(X, where)
     y_idx = np.asarray(y_idx, dtype=np.intp).ravel()
     if y_idx.shape[0] != Xf.shape[0]:
         raise DataError(where, f"{Xf.shape[0]} feature rows but {y_idx.shape[0]} labels", "pass one label per trial")
@@ -456,7 +434,7 @@ def fold_grams(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]], gr
         DataError: bad shapes, non-finite features, folds outside the rows.
     """
     where = "fold Gram matrices"
-    Xf = _as_2d(X, where)
+    Xf = as_features_2d(X, where)
     fl = _fold_index(folds, Xf.shape[0], where)
     Ktr: list[np.ndarray] = []
     Kte: list[np.ndarray] = []
@@ -529,271 +507,82 @@ def solve_shared_grams(K: np.ndarray, kof: np.ndarray, ypm: np.ndarray, valid: n
     """
     ypm = np.where(valid, np.asarray(ypm, dtype=np.float64), 1.0)
     if balanced:
-        Cb = _balanced_C(ypm, valid, float(C))
+        Cb = balanced_C(ypm, valid, float(C))
     else:
         Cb = np.where(valid, float(C), 0.0)
-    return _smo(np.asarray(K, dtype=np.float64), np.asarray(kof, dtype=np.intp), ypm, Cb, valid, float(tol))
+    return smo(np.asarray(K, dtype=np.float64), np.asarray(kof, dtype=np.intp), ypm, Cb, valid, float(tol))
 
 
 # ----------------------------------------------------------------------------- calibration
-def _platt(f: np.ndarray, positive: np.ndarray, max_iter: int = 100) -> tuple[float, float]:
-    """Platt scaling (Lin, Lin & Weng 2007): ``P(positive | f) = 1 / (1 + exp(-(a f + b)))``.
+def platt(f: np.ndarray, pos: np.ndarray, w: np.ndarray | None = None, max_iter: int = 100
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Platt scaling (Lin, Lin & Weng 2007) of many problems at once: ``P(pos | f) = sigmoid(a f + b)``.
 
-    Targets are Platt's smoothed ``(N+ + 1)/(N+ + 2)`` and ``1/(N- + 2)``; Newton's method with
-    backtracking line search. The slope is kept >= 0: if the best fit has a < 0 (out-of-fold
-    margins point the wrong way), the result is a = 0 and b = logit(mean target).
-
-    Returns:
-        ``(a, b)``.
-    """
-    f = np.asarray(f, dtype=np.float64)
-    positive = np.asarray(positive, dtype=bool)
-    n1 = float(positive.sum())
-    n0 = float(positive.size - n1)
-    t = np.where(positive, (n1 + 1.0) / (n1 + 2.0), 1.0 / (n0 + 2.0))
-    A, B = 0.0, float(np.log((n0 + 1.0) / (n1 + 1.0)))
-
-    def nll(A_: float, B_: float) -> float:
-        z = f * A_ + B_
-        return float(np.sum(t * np.logaddexp(0.0, z) + (1.0 - t) * np.logaddexp(0.0, -z)))
-
-    fval = nll(A, B)
-    sigma = 1e-12
-    for _ in range(max_iter):
-        z = f * A + B
-        p = np.exp(-np.logaddexp(0.0, z))  # 1 / (1 + e^z)
-        q = 1.0 - p
-        d2 = p * q
-        h11 = sigma + float(np.sum(f * f * d2))
-        h22 = sigma + float(np.sum(d2))
-        h21 = float(np.sum(f * d2))
-        d1 = t - p
-        g1 = float(np.sum(f * d1))
-        g2 = float(np.sum(d1))
-        if abs(g1) < 1e-5 and abs(g2) < 1e-5:
-            break
-        det = h11 * h22 - h21 * h21
-        dA = -(h22 * g1 - h21 * g2) / det
-        dB = -(-h21 * g1 + h11 * g2) / det
-        gd = g1 * dA + g2 * dB
-        step = 1.0
-        while step >= 1e-10:
-            nA, nB = A + step * dA, B + step * dB
-            nf = nll(nA, nB)
-            if nf < fval + 1e-4 * step * gd:
-                A, B, fval = nA, nB, nf
-                break
-            step /= 2.0
-        else:
-            break
-    if -A < 0.0:
-        # Larger margins must never mean less confidence: a detector whose out-of-fold margins are
-        # anti-informative gets a flat sigmoid at the (smoothed) base rate.
-        tm = float(t.mean())
-        return 0.0, float(np.log(tm / (1.0 - tm)))
-    return -A, -B
-
-
-_sigmoid = sigmoid  # kept for callers of the old private name
-
-
-# ----------------------------------------------------------------------------- estimator
-class SVMDetector(ClassifierMixin, BaseEstimator):
-    """Class-balanced linear SVM on standardized features, with a calibrated confidence.
-
-    Standardization (mean, population std; constant features get scale 1) is learned on the
-    training rows only. Two classes use one decision function (positive means ``classes_[1]``),
-    more classes one-vs-rest. ``predict`` follows the margins (``decision_function``);
-    ``predict_proba`` maps each margin through a sigmoid fitted by Platt scaling on
-    *out-of-fold* margins of the training set (``calibration_folds`` stratified folds), because a
-    linear SVM on ~1000-d features separates its own training set perfectly and in-sample margins
-    say nothing about confidence. The sigmoid's slope is kept >= 0 (anti-informative out-of-fold
-    margins give a flat sigmoid at the base rate). Platt's intercept may move the 0.5 point away
-    from margin 0, so near the boundary ``argmax(predict_proba)`` can differ from ``predict``.
+    The one calibration fit of the package: the SVM detector, the active selector's calibrated
+    scores, the cross-validation's fold calibrations and the forest's node classifiers all call it.
+    Targets are Platt's smoothed ``(N+ + 1)/(N+ + 2)`` and ``1/(N- + 2)`` (on weighted counts);
+    Newton's method with backtracking line search on the weighted cross-entropy. The slope is kept
+    >= 0: a fit with ``a < 0`` (margins that point the wrong way) becomes ``a = 0``,
+    ``b = logit(mean target)``: larger margins must never mean less confidence.
 
     Args:
-        C: regularisation of the hinge loss.
-        calibration: ``"sigmoid"`` (Platt on out-of-fold margins) or ``"none"`` (``sigmoid(margin)``).
-        calibration_folds: folds of the out-of-fold margins (reduced to the smallest class count;
-            below 2 the detector falls back to ``"none"`` and sets ``calibrated_ = False``).
-        random_state: seed of the calibration folds.
-        tol: dual solver tolerance (as libsvm's ``tol``).
+        f: (P, n) decision values, or (n,) for one problem.
+        pos: bool positives, shaped like ``f``.
+        w: weights shaped like ``f`` (0 = padding); ``None``: all 1.
+        max_iter: Newton iterations at most.
 
-    Attributes:
-        classes_: sorted class names (unicode array).
-        mean_, scale_: (D,) standardization.
-        coef_: (n_outputs, D) weights on standardized features; intercept_: (n_outputs,).
-        calib_a_, calib_b_: (n_outputs,) sigmoid ``p = 1 / (1 + exp(-(a * margin + b)))``.
-        calibrated_: whether calib_* were fitted on out-of-fold margins.
-        n_features_in_: D.
+    Returns:
+        ``(a, b)``, each (P,) (floats for one (n,) problem).
     """
+    single = np.ndim(f) == 1
+    f = np.atleast_2d(np.asarray(f, dtype=np.float64))
+    pos = np.atleast_2d(np.asarray(pos, dtype=bool))
+    w = np.ones_like(f) if w is None else np.atleast_2d(np.asarray(w, dtype=np.float64))
+    n1 = (w * pos).sum(axis=1, keepdims=True)
+    n0 = (w * ~pos).sum(axis=1, keepdims=True)
+    t = np.where(pos, (n1 + 1.0) / (n1 + 2.0), 1.0 / (n0 + 2.0))
+    P = f.shape[0]
+    a = np.zeros(P)
+    b = np.log((n1[:, 0] + 1.0) / (n0[:, 0] + 1.0))
 
-    def __init__(self, C: float = 1.0, calibration: str = "sigmoid", calibration_folds: int = 3,
-                 random_state: int | None = 0, tol: float = 1e-3) -> None:
-        self.C = C
-        self.calibration = calibration
-        self.calibration_folds = calibration_folds
-        self.random_state = random_state
-        self.tol = tol
+    def nll(a_: np.ndarray, b_: np.ndarray) -> np.ndarray:
+        z = f * a_[:, None] + b_[:, None]
+        return (w * (t * np.logaddexp(0.0, -z) + (1.0 - t) * np.logaddexp(0.0, z))).sum(axis=1)
 
-    # -- fitting
-    def _check_params(self) -> None:
-        if not (isinstance(self.C, (int, float, np.number)) and float(self.C) > 0):
-            raise ConfigError("SVMDetector.C", f"must be a positive number, got {self.C!r}", "use e.g. C=1.0")
-        if self.calibration not in _CALIBRATIONS:
-            raise ConfigError("SVMDetector.calibration", f"unknown calibration {self.calibration!r}",
-                              f"one of {_CALIBRATIONS}")
-        if int(self.calibration_folds) < 2:
-            raise ConfigError("SVMDetector.calibration_folds", f"must be >= 2, got {self.calibration_folds!r}",
-                              "use e.g. 3")
-        if not float(self.tol) > 0:
-            raise ConfigError("SVMDetector.tol", f"must be > 0, got {self.tol!r}", "use e.g. 1e-3")
-
-    def fit(self, X: Any, y: Any) -> SVMDetector:
-        """Fit standardization, the SVM(s) and the calibration.
-
-        Args:
-            X: (n, D) features of one view.
-            y: (n,) class names.
-
-        Returns:
-            self.
-
-        Raises:
-            DataError: bad shapes or values, or a single class in ``y``.
-            ConfigError: invalid hyper-parameters.
-        """
-        self._check_params()
-        where = "SVMDetector.fit"
-        Xf = _as_2d(X, where)
-        labels = np.asarray(y).astype(str).ravel()
-        if labels.shape[0] != Xf.shape[0]:
-            raise DataError(where, f"{Xf.shape[0]} feature rows but {labels.shape[0]} labels",
-                            "pass one label per trial")
-        classes, y_idx = np.unique(labels, return_inverse=True)
-        if classes.size < 2:
-            raise DataError(where, f"the training labels hold a single class {classes.tolist()} "
-                            f"({labels.size} trials); a detector needs at least two",
-                            "record trials of the other outcome(s) too")
-        k = classes.size
-        mean, scale = standardize_stats(Xf)
-        Z = (Xf - mean) / scale
-        K = Z @ Z.T
-        ypm = _binary_targets(y_idx, k)
-        valid = np.ones_like(ypm, dtype=bool)
-        Cb = _balanced_C(ypm, valid, float(self.C))
-        alpha, b0 = _smo(K[None], np.zeros(ypm.shape[0], dtype=np.intp), ypm, Cb, valid, float(self.tol))
-        self.classes_ = classes
-        self.mean_ = mean
-        self.scale_ = scale
-        self.coef_ = (alpha * ypm) @ Z
-        self.intercept_ = b0
-        self.n_features_in_ = Xf.shape[1]
-        self._fit_calibration(Xf, y_idx, ypm)
-        return self
-
-    def _fit_calibration(self, Xf: np.ndarray, y_idx: np.ndarray, ypm: np.ndarray) -> None:
-        n_out = ypm.shape[0]
-        self.calib_a_ = np.ones(n_out)
-        self.calib_b_ = np.zeros(n_out)
-        self.calibrated_ = False
-        if self.calibration == "none":
-            return
-        nfold = min(int(self.calibration_folds), int(np.bincount(y_idx).min()))
-        if nfold < 2:
-            return
-        skf = StratifiedKFold(n_splits=nfold, shuffle=True, random_state=self.random_state)
-        folds = list(skf.split(np.zeros(len(y_idx)), y_idx))
-        dec = oof_decisions(Xf, y_idx, self.classes_.size, folds, C=float(self.C), tol=float(self.tol))
-        oof = np.empty((len(y_idx), n_out))
-        for (_, te), d in zip(folds, dec):
-            oof[te] = d
-        for o in range(n_out):
-            self.calib_a_[o], self.calib_b_[o] = _platt(oof[:, o], ypm[o] > 0)
-        self.calibrated_ = True
-
-    # -- prediction
-    def _check_fitted(self) -> None:
-        if not hasattr(self, "coef_"):
-            from sklearn.exceptions import NotFittedError
-
-            raise NotFittedError("this SVMDetector is not fitted yet; call fit or from_arrays first")
-
-    def decision_function(self, X: Any) -> np.ndarray:
-        """Signed margins: (n,) for two classes (positive means ``classes_[1]``), else (n, k)."""
-        self._check_fitted()
-        Xf = _as_2d(X, "SVMDetector.decision_function")
-        if Xf.shape[1] != self.coef_.shape[1]:
-            raise DataError("SVMDetector", f"features have {Xf.shape[1]} dimensions, the detector expects "
-                            f"{self.coef_.shape[1]}", "use the feature kind the detector was trained on")
-        d = linear_decisions(Xf, self.mean_, self.scale_, self.coef_, self.intercept_)
-        return d[:, 0] if d.shape[1] == 1 else d
-
-    def predict(self, X: Any) -> np.ndarray:
-        """Class names from the margins."""
-        d = self.decision_function(X)
-        return self.classes_[decisions_to_index(d if d.ndim == 2 else d[:, None])]
-
-    def predict_proba(self, X: Any) -> np.ndarray:
-        """Calibrated class probabilities, (n, n_classes), rows sum to 1, columns in ``classes_`` order."""
-        d = self.decision_function(X)
-        return proba_from_decisions(d[:, None] if d.ndim == 1 else d, self.calib_a_, self.calib_b_)
-
-    # -- plain arrays (model bundle)
-    _ARRAY_KEYS = ("format", "classes", "mean", "scale", "coef", "intercept", "calib_a", "calib_b",
-                   "calibrated", "C", "calibration", "calibration_folds", "random_state", "tol")
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """The fitted detector as plain numpy arrays (no object dtype; ``np.savez`` without pickle)."""
-        self._check_fitted()
-        return {
-            "format": np.array(ARRAYS_FORMAT),
-            "classes": np.asarray(self.classes_, dtype=str),
-            "mean": np.asarray(self.mean_, dtype=np.float64),
-            "scale": np.asarray(self.scale_, dtype=np.float64),
-            "coef": np.asarray(self.coef_, dtype=np.float64),
-            "intercept": np.asarray(self.intercept_, dtype=np.float64),
-            "calib_a": np.asarray(self.calib_a_, dtype=np.float64),
-            "calib_b": np.asarray(self.calib_b_, dtype=np.float64),
-            "calibrated": np.array(bool(self.calibrated_)),
-            "C": np.array(float(self.C)),
-            "calibration": np.array(str(self.calibration)),
-            "calibration_folds": np.array(int(self.calibration_folds)),
-            "random_state": np.array(-1 if self.random_state is None else int(self.random_state)),
-            "tol": np.array(float(self.tol)),
-        }
-
-    @classmethod
-    def check_arrays(cls, d: Mapping[str, np.ndarray], classes: Sequence[str] | None = None,
-                     n_features: int | None = None, where: str = "detector") -> None:
-        """Check that ``d`` (from :meth:`to_arrays`) describes a usable detector.
-
-        Args:
-            d: the arrays.
-            classes: expected class names, if known.
-            n_features: expected feature dimension, if known.
-            where: what to name in the error (e.g. ``weights.npz: detector/view_03``).
-
-        Raises:
-            BundleError: a key is missing, a shape or value is inconsistent.
-        """
-        check_detector_arrays(d, classes, n_features, where, keys=cls._ARRAY_KEYS)
-
-    @classmethod
-    def from_arrays(cls, d: Mapping[str, np.ndarray]) -> SVMDetector:
-        """Rebuild a predict-capable detector from :meth:`to_arrays` output (numpy only, no refit).
-
-        Raises:
-            BundleError: the arrays are incomplete or inconsistent.
-        """
-        cls.check_arrays(d)
-        rs = int(np.asarray(d["random_state"]))
-        det = cls(C=float(np.asarray(d["C"])), calibration=str(np.asarray(d["calibration"])),
-                  calibration_folds=int(np.asarray(d["calibration_folds"])),
-                  random_state=None if rs < 0 else rs, tol=float(np.asarray(d["tol"])))
-        rt = LinearDetectorRuntime.from_arrays(d)  # the fitted arrays, converted as the runtime does
-        for name in ("classes_", "mean_", "scale_", "coef_", "intercept_", "calib_a_", "calib_b_"):
-            setattr(det, name, getattr(rt, name))
-        det.calibrated_ = bool(np.asarray(d["calibrated"]))
-        det.n_features_in_ = det.coef_.shape[1]
-        return det
+    fval = nll(a, b)
+    going = np.ones(P, dtype=bool)
+    for _ in range(max_iter):
+        z = f * a[:, None] + b[:, None]
+        p = np.exp(-np.logaddexp(0.0, -z))
+        d1 = w * (p - t)
+        g1, g2 = (d1 * f).sum(axis=1), d1.sum(axis=1)
+        d2 = w * p * (1.0 - p)
+        h11 = 1e-12 + (d2 * f * f).sum(axis=1)
+        h22 = 1e-12 + d2.sum(axis=1)
+        h21 = (d2 * f).sum(axis=1)
+        going &= (np.abs(g1) >= 1e-5) | (np.abs(g2) >= 1e-5)
+        if not going.any():
+            break
+        det = h11 * h22 - h21 * h21
+        da = -(h22 * g1 - h21 * g2) / det
+        db = -(-h21 * g1 + h11 * g2) / det
+        gd = g1 * da + g2 * db
+        step = np.ones(P)
+        todo = going.copy()
+        while todo.any():
+            na, nb = a + step * da, b + step * db
+            nf = nll(na, nb)
+            ok = todo & (nf < fval + 1e-4 * step * gd)
+            a, b, fval = np.where(ok, na, a), np.where(ok, nb, b), np.where(ok, nf, fval)
+            todo &= ~ok
+            step = np.where(todo, step / 2.0, step)
+            stuck = todo & (step < 1e-10)
+            going &= ~stuck
+            todo &= ~stuck
+    tm = (w * t).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
+    flat = a < 0.0
+    b = np.where(flat, np.log(tm / (1.0 - tm)), b)
+    a = np.where(flat, 0.0, a)
+    if single:
+        return float(a[0]), float(b[0])
+    return a, b

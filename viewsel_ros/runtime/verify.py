@@ -10,8 +10,9 @@ reasons.
 Flow (mode ``active`` with an IOV in the model):
     1. acquire the IOV image; the model ranks all views from it (Algorithm 2's scores);
     2. classify the top-ranked view (the OCV) — reusing the IOV image when OCV = IOV;
-    3. while the fused confidence is below the fallback threshold and fewer than ``max_views``
-       views were classified, classify the next-ranked view and fuse.
+    3. while the one fallback rule (:mod:`viewsel_ros.runtime.fallback`, through
+       ``model.conclude``) says go on — the fused confidence is below the threshold and fewer
+       than ``max_views`` views were classified — classify the next-ranked view.
 Mode ``static`` (or an IOV image that cannot be had) ranks views by cross-validated accuracy.
 The verdict abstains (WARN) when the final confidence is below ``min_confidence``.
 
@@ -64,7 +65,7 @@ class RuntimeModel(Protocol):
 
     def classify(self, view: str, image: np.ndarray) -> Any: ...
 
-    def fuse(self, outcomes: list[Any]) -> Any: ...
+    def conclude(self, outcomes: list[Any], threshold: float, budget: int) -> tuple[Any, bool]: ...
 
 
 @dataclass
@@ -199,16 +200,15 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
                 continue
         tm = time.perf_counter()
         outcomes.append(model.classify(view, image))
-        confident = model.fuse(outcomes).confidence >= threshold
+        fused, stop = model.conclude(outcomes, threshold, budget)
         model_s += time.perf_counter() - tm
-        if confident:
+        if stop:
             break
     used_mode = "active" if iov else "static"
     if not outcomes:
         verdict = stale(trial, used_mode, "no view gave a usable image: " + "; ".join(faults), t0, faults)
         verdict.model_ms = 1000 * model_s
         return verdict
-    fused = model.fuse(outcomes)
     level = (OK if fused.outcome == model.success_class else ERROR)
     reason = ""
     if fused.confidence < min_confidence:

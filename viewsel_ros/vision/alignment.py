@@ -41,7 +41,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .errors import BundleError, ConfigError, DataError, ImageError
+from viewsel_ros.errors import BundleError, ConfigError, DataError, ImageError
 
 __all__ = [
     "ALIGN_ARRAYS_FORMAT",
@@ -150,7 +150,7 @@ def _check_rgb(image: Any, where: str) -> np.ndarray:
         desc = (f"a {image.dtype} array of shape {image.shape}" if isinstance(image, np.ndarray)
                 else type(image).__name__)
         raise ImageError(where, f"expected a uint8 (H, W, 3) RGB image, got {desc}",
-                         "decode images with viewsel_ros.images first")
+                         "decode images with viewsel_ros.io.images first")
     if image.shape[0] < 8 or image.shape[1] < 8:
         raise ImageError(where, f"image is too small to register ({image.shape[1]}x{image.shape[0]})",
                          "use images of at least 8x8 pixels")

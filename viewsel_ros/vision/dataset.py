@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import hashlib
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .contract import Trial, ViewsConfig
-from .errors import DataError
+from viewsel_ros.contract import Trial, ViewsConfig
+from viewsel_ros.errors import DataError
+from viewsel_ros.progress import Progress
 
-Progress = Callable[[int, int, str], None]
 
 #: how many example thumbnails per view the data set keeps for the HTML report
 EXAMPLES_PER_VIEW = 3

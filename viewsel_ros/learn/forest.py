@@ -6,7 +6,7 @@ patch's features *together with the decision values of all the node's ancestors*
 state), and keeps the patch whose split has the highest information gain. A forest grows
 ``n_estimators`` such trees on bootstrap samples; its probabilities are the mean of the trees'
 leaf distributions. Paper defaults (section IV-A): 100 trees, depth 10, at least 11 samples per
-node. Prediction, heat maps and the plain-array format live in :mod:`viewsel_ros.forest_runtime`
+node. Prediction, heat maps and the plain-array format live in :mod:`viewsel_ros.runtime.forest`
 (numpy only); this module learns.
 
 Patch features: region-averaged backbone activations (chosen)
@@ -33,10 +33,10 @@ How a node is trained (all nodes of one depth of all trees at once)
       <mean_R(fmap_i), mean_R(fmap_j)>``. All 784 of them come from one (m*S*S) x (m*S*S) product
       of the cell vectors (a float32 GEMM, ~50 ms for 36 images) contracted with rectangle indicator
       matrices, so a node's candidate patches cost no feature work at all. (The price: channels are
-      scaled once per fit, not per node as :class:`~viewsel_ros.detectors.SVMDetector` scales its
+      scaled once per fit, not per node as :class:`~viewsel_ros.learn.svm.SVMDetector` scales its
       features; with a dozen images per node per-node statistics would be noise anyway.)
     * Batched SVMs: every candidate of every open node of every tree is solved in one call of the
-      project's batched SMO (:func:`viewsel_ros.detectors._smo`, libsvm's algorithm); bootstrap
+      project's batched SMO (:func:`viewsel_ros.learn.smo.smo`, libsvm's algorithm); bootstrap
       duplicates are box constraints ``C * count`` (exactly equivalent to repeating the sample),
       classes are balanced on the weighted counts (``class_weight="balanced"``).
     * Honest split scoring and routing (beyond the paper): a linear SVM on ~1280 patch features
@@ -63,7 +63,7 @@ How a node is trained (all nodes of one depth of all trees at once)
 
 Input of :meth:`DiscriminativeForest.fit`: one view's maps, float (m, C, S, S), or flattened
 ``fmap.reshape(m, -1)`` (m, C*S*S) with ``grid_size`` = S (so the estimator also runs through
-:func:`viewsel_ros.evaluation.cross_val_view_predictions` on (m, n_views, C*S*S) features).
+:func:`viewsel_ros.evaluate.cv.cross_val_view_predictions` on (m, n_views, C*S*S) features).
 """
 
 from __future__ import annotations
@@ -75,9 +75,9 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from threadpoolctl import threadpool_limits
 
-from .detectors import _smo
-from .errors import ConfigError, DataError
-from .forest_runtime import (
+from viewsel_ros.learn.smo import platt, smo
+from viewsel_ros.errors import ConfigError, DataError
+from viewsel_ros.runtime.forest import (
     FOREST_ARRAYS_FORMAT,
     ForestRuntime,
     as_fmaps,
@@ -153,66 +153,6 @@ def _entropy(counts: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         lg = np.where(p > 0, np.log(np.where(p > 0, p, 1.0)), 0.0)
     return -(p * lg).sum(axis=-1)
-
-
-def _platt_batch(f: np.ndarray, pos: np.ndarray, w: np.ndarray, max_iter: int = 100) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted Platt scaling of many problems at once: ``p = sigmoid(a f + b)``.
-
-    Platt's smoothed targets ``(N+ + 1)/(N+ + 2)``, ``1/(N- + 2)`` on weighted counts, Newton's
-    method with backtracking (as :func:`viewsel_ros.detectors._platt`, batched and weighted); a
-    fit with ``a < 0`` becomes ``a = 0``, ``b = logit(mean target)``.
-
-    Args:
-        f: (P, n) decision values. pos: (P, n) bool positives. w: (P, n) weights (0 = padding).
-
-    Returns:
-        ``(a, b)``, each (P,).
-    """
-    n1 = (w * pos).sum(axis=1, keepdims=True)
-    n0 = (w * ~pos).sum(axis=1, keepdims=True)
-    t = np.where(pos, (n1 + 1.0) / (n1 + 2.0), 1.0 / (n0 + 2.0))
-    P = f.shape[0]
-    a = np.zeros(P)
-    b = np.log((n1[:, 0] + 1.0) / (n0[:, 0] + 1.0))
-
-    def nll(a_: np.ndarray, b_: np.ndarray) -> np.ndarray:
-        z = f * a_[:, None] + b_[:, None]
-        return (w * (t * np.logaddexp(0.0, -z) + (1.0 - t) * np.logaddexp(0.0, z))).sum(axis=1)
-
-    fval = nll(a, b)
-    going = np.ones(P, dtype=bool)
-    for _ in range(max_iter):
-        z = f * a[:, None] + b[:, None]
-        p = np.exp(-np.logaddexp(0.0, -z))
-        d1 = w * (p - t)
-        g1, g2 = (d1 * f).sum(axis=1), d1.sum(axis=1)
-        d2 = w * p * (1.0 - p)
-        h11 = 1e-12 + (d2 * f * f).sum(axis=1)
-        h22 = 1e-12 + d2.sum(axis=1)
-        h21 = (d2 * f).sum(axis=1)
-        going &= (np.abs(g1) >= 1e-5) | (np.abs(g2) >= 1e-5)
-        if not going.any():
-            break
-        det = h11 * h22 - h21 * h21
-        da = -(h22 * g1 - h21 * g2) / det
-        db = -(-h21 * g1 + h11 * g2) / det
-        gd = g1 * da + g2 * db
-        step = np.ones(P)
-        todo = going.copy()
-        while todo.any():
-            na, nb = a + step * da, b + step * db
-            nf = nll(na, nb)
-            ok = todo & (nf < fval + 1e-4 * step * gd)
-            a, b, fval = np.where(ok, na, a), np.where(ok, nb, b), np.where(ok, nf, fval)
-            todo &= ~ok
-            step = np.where(todo, step / 2.0, step)
-            stuck = todo & (step < 1e-10)
-            going &= ~stuck
-            todo &= ~stuck
-    tm = (w * t).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300)
-    flat = a < 0.0
-    b = np.where(flat, np.log(tm / (1.0 - tm)), b)
-    return np.where(flat, 0.0, a), b
 
 
 class _Builder:
@@ -369,7 +309,7 @@ class _Builder:
         yv = np.broadcast_to(ypm[:, None, :], valid.shape)
         Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
         kof = np.repeat(np.arange(B), kfm)
-        alpha, bias = _smo(K, kof, yv.reshape(-1, n_max).copy(), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
+        alpha, bias = smo(K, kof, yv.reshape(-1, n_max).copy(), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
                            float(est.tol))
         D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
         D += bias.reshape(B, kfm)[:, :, None]
@@ -392,9 +332,9 @@ class _Builder:
         # refit the chosen patches on all the node's images
         v_all = mb[bsel]
         Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
-        a_all, b_all = _smo(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
+        a_all, b_all = smo(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
-        ca, cb = _platt_batch(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
+        ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []
         for q, j in enumerate(split_j):
             c = cand[j]
@@ -484,7 +424,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         n_nodes_, n_splits_: totals over the trees. depth_: deepest split depth reached + 1.
         oob_decision_function_: (m, k) out-of-bag class probabilities of the training trials (NaN
         rows for trials in every tree's sample); oob_score_: their accuracy (with ``oob_score``).
-        runtime_: the :class:`~viewsel_ros.forest_runtime.ForestRuntime` on the learned arrays (all
+        runtime_: the :class:`~viewsel_ros.runtime.forest.ForestRuntime` on the learned arrays (all
         prediction goes through it, so :meth:`to_arrays` / :meth:`from_arrays` round trips predict
         identically).
     """
@@ -654,7 +594,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
     def heatmap(self, X: Any, class_: str | None = None) -> np.ndarray:
         """The paper's heat map on the cell grid: (S, S) for one image, (n, S, S) for several.
 
-        See :meth:`viewsel_ros.forest_runtime.ForestRuntime.heatmap`; :mod:`viewsel_ros.heatmap`
+        See :meth:`viewsel_ros.runtime.forest.ForestRuntime.heatmap`; :mod:`viewsel_ros.viz.heatmaps`
         maps it to pixels and draws overlays.
         """
         self._check_fitted()
@@ -667,7 +607,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The fitted forest as plain numpy arrays (``viewsel.forest/1``; no object dtype, no pickle).
 
-        Holds the model arrays of :mod:`viewsel_ros.forest_runtime` plus ``channel_scale`` and the
+        Holds the model arrays of :mod:`viewsel_ros.runtime.forest` plus ``channel_scale`` and the
         hyper-parameters as ``param_<name>`` scalars (``param_random_state`` = -1 for None).
         """
         self._check_fitted()

@@ -10,52 +10,15 @@ import argparse
 import json
 import logging
 import sys
-import time
 from pathlib import Path
 from typing import Sequence
 
-from .errors import ConfigError, ViewselError
+from viewsel_ros.errors import ConfigError, ViewselError
+from viewsel_ros.cli.summary import summarize_report
+from viewsel_ros.fsutil import write_json
+from viewsel_ros.progress import ProgressBar
 
 log = logging.getLogger("viewsel_ros")
-
-
-class ProgressBar:
-    """A one-line progress display on stderr (a bar on a terminal, sparse lines otherwise)."""
-
-    def __init__(self, label: str, stream=None) -> None:
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self.t0 = time.perf_counter()
-        self._last_pct = -1
-        self._last_t = 0.0
-
-    def __call__(self, done: int, total: int, text: str = "") -> None:
-        now = time.perf_counter()
-        elapsed = now - self.t0
-        if total:
-            pct = int(100 * done / total)
-            eta = elapsed / max(done, 1) * (total - done)
-            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
-            line = f"{self.label} [{bar}] {done}/{total} {elapsed:5.1f}s eta {eta:4.0f}s {text}"
-        else:
-            pct = -1
-            line = f"{self.label} {done} {elapsed:5.1f}s {text}"
-        if self.tty:
-            if now - self._last_t > 0.1 or done == total:
-                self.stream.write("\r" + line[:110].ljust(110))
-                self.stream.flush()
-                self._last_t = now
-        elif (total and pct // 10 != self._last_pct // 10) or (not total and now - self._last_t > 5):
-            self.stream.write(line + "\n")
-            self.stream.flush()
-            self._last_t = now
-        self._last_pct = pct
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 def _add_data_args(p: argparse.ArgumentParser) -> None:
@@ -132,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
 
     p = sub.add_parser("simulate", help="generate a training bag from the MuJoCo simulated rig")
-    from .sim.generate import add_arguments
+    from viewsel_ros.sim.generate import add_arguments
 
     add_arguments(p)
 
@@ -156,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _kinds(text: str) -> list[str]:
-    from .features import FEATURE_KINDS
+    from viewsel_ros.vision.features import FEATURE_KINDS
 
     kinds = [k.strip() for k in text.split(",") if k.strip()]
     bad = [k for k in kinds if k not in FEATURE_KINDS]
@@ -166,7 +129,7 @@ def _kinds(text: str) -> list[str]:
 
 
 def _load(args: argparse.Namespace, kinds: list[str]):
-    from .training import LoadOptions, default_cache_dir, load_dataset
+    from viewsel_ros.training import LoadOptions, default_cache_dir, load_dataset
 
     cache = None if args.no_cache else Path(args.cache) if args.cache else default_cache_dir()
     bar = ProgressBar("features")
@@ -212,52 +175,9 @@ def _alignment_lines(loaded) -> None:
             print(f"  ... {len(a['failed']) - 5} more (all listed in the report's alignment entry)", file=sys.stderr)
 
 
-def _write_json(path: str | Path, obj: dict) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    tmp.replace(path)
-
-
-def summarize_report(report: dict) -> str:
-    """A few human lines about a report: per detector, the best view and the selection figures."""
-    lines = []
-    reps = report["protocol"]["repeats"]
-    folds = report["protocol"]["folds"]
-    for det, r in report["detectors"].items():
-        kind = report.get("detector_features", {}).get(det, report.get("features", ""))
-        lines.append(f"[{det}, {kind} features; {reps}×{folds}-fold CV on the same paired splits]")
-        ranked = sorted(r["per_view"].items(), key=lambda kv: -kv[1]["accuracy"])
-        for v, s in ranked[:5]:
-            lines.append(f"  {v:<24} {100 * s['accuracy']:5.1f} % ± {100 * s['std']:.1f}")
-        if len(ranked) > 5:
-            lines.append(f"  ... {len(ranked) - 5} more views")
-        lines.append(f"  best view {r['best_view']}: {100 * r['best_view_accuracy']:.1f} %   "
-                     f"mean over views (random view): {100 * r['mean_view_accuracy']:.1f} %")
-        lines.append(f"  static selection, nested CV: {100 * r['static']['accuracy']:.1f} %   chosen {r['static']['chosen']}")
-        a = report.get("active", {}).get(det)
-        if a:
-            lines.append(f"  active selection (IOV {a['iov']} on all data), nested CV: {100 * a['accuracy']:.1f} %   "
-                         f"oracle (any view right): {100 * a['oracle_accuracy']:.1f} %")
-            fb = ", ".join(f"{b}: {100 * v:.1f} % ({a['mean_views_used'][b]:.1f} views)"
-                           for b, v in list(a["fallback"].items())[:5])
-            lines.append(f"  active+fallback by budget: {fb}")
-    mode = report.get("mode")
-    if mode:
-        lines.append(f"mode chosen: {mode['chosen']} (budget {mode['budget']}): {mode['reason']}")
-        if mode.get("detector_reason"):
-            lines.append(f"detector kept: {mode['detector_reason']}")
-    for kind, per_det in report.get("features_compared", {}).items():
-        for det, f in per_det.items():
-            lines.append(f"  features {kind:<8} {det}: best view {f['best_view']} {100 * f['best_view_accuracy']:.1f} %, "
-                         f"static (nested) {100 * f['static_accuracy']:.1f} %, mean view {100 * f['mean_view_accuracy']:.1f} %")
-    return "\n".join(lines)
-
-
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from .bags import inspect_bags
-    from .contract import ViewsConfig
+    from viewsel_ros.io.bags import inspect_bags
+    from viewsel_ros.contract import ViewsConfig
 
     config = ViewsConfig.load(args.views) if args.views else None
     report = inspect_bags(args.bags, config)
@@ -269,7 +189,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from .training import detector_names, evaluate, kinds_for
+    from viewsel_ros.training import detector_names, evaluate, kinds_for
 
     detectors = detector_names(args.detector)
     kinds = _kinds(args.features)
@@ -282,9 +202,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                           forest_params=_forest_params(args), progress=bar)
     finally:
         bar.close()
-    _write_json(args.report, report)
+    write_json(args.report, report)
     if args.html:
-        from .report import write_html
+        from viewsel_ros.viz.report import write_html
 
         write_html(args.html, report, loaded.config, loaded.dataset.examples)
     print(summarize_report(report))
@@ -293,7 +213,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from .training import detector_names, kinds_for, train
+    from viewsel_ros.training import detector_names, kinds_for, train
 
     kinds = _kinds(args.features)
     if len(kinds) != 1:
@@ -309,18 +229,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if args.report:
-        _write_json(args.report, report)
+        write_json(args.report, report)
     print(summarize_report(report))
     print(f"bundle written to {path}")
     return 0
 
 
 def cmd_heatmap(args: argparse.Namespace) -> int:
-    from .bags import TrialReader
-    from .bundle import Bundle, VerifierModel
-    from .contract import load_labels_csv
-    from .errors import BundleError
-    from .heatmap import check_heatmap_limit, check_heatmap_out, heatmap_views, write_heatmaps
+    from viewsel_ros.io.bags import TrialReader
+    from viewsel_ros.bundle import Bundle, load_model
+    from viewsel_ros.contract import load_labels_csv
+    from viewsel_ros.errors import BundleError
+    from viewsel_ros.viz.heatmaps import check_heatmap_limit, check_heatmap_out, heatmap_views, write_heatmaps
 
     check_heatmap_limit(args.limit)
     out = check_heatmap_out(args.out)
@@ -328,7 +248,7 @@ def cmd_heatmap(args: argparse.Namespace) -> int:
     if bundle.detector.get("type") != "forest":
         raise BundleError(str(args.bundle), f"is a {bundle.detector.get('type')} bundle and has no heat maps",
                           "train with --detector forest")
-    model = VerifierModel(bundle, threads=args.threads)
+    model = load_model(bundle, threads=args.threads)
     views = heatmap_views(model, args.views.split(",") if args.views is not None else None, args.class_)
     labels = load_labels_csv(args.labels) if args.labels else None
     reader = TrialReader(args.bags, bundle.views, labels=labels, strict=args.strict)
@@ -350,7 +270,7 @@ def cmd_heatmap(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .demo import run_demo
+    from viewsel_ros.cli.demo import run_demo
 
     if args.repeats is not None and args.repeats < 1:
         raise ConfigError("--repeats", f"must be >= 1, got {args.repeats}", "use --repeats 10")
@@ -360,7 +280,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .sim.generate import run_from_args
+    from viewsel_ros.sim.generate import run_from_args
 
     print(run_from_args(args).summary())
     return 0

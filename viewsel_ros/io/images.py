@@ -32,7 +32,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .errors import ImageError
+from viewsel_ros.errors import ImageError
 
 #: Bytes per pixel of every supported raw encoding.
 RAW_ENCODINGS: dict[str, int] = {

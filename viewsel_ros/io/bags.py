@@ -33,7 +33,7 @@ Trials (:class:`TrialReader`)
     view are then always computed from images of one size.
 
     Incomplete trials (a view or the label missing) and trials with an undecodable image are
-    dropped with a warning (logger ``viewsel_ros.bags`` and :attr:`TrialReader.warnings`);
+    dropped with a warning (logger ``viewsel_ros.io.bags`` and :attr:`TrialReader.warnings`);
     ``strict=True`` raises instead.
 
 Writing (:class:`ContractWriter`)
@@ -59,7 +59,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .contract import (
+from viewsel_ros.contract import (
     COMPRESSED_TYPE,
     DEFAULT_OUTCOME_TOPIC,
     DEFAULT_TRIGGER_TOPIC,
@@ -72,8 +72,8 @@ from .contract import (
     ViewsConfig,
     normalize_type,
 )
-from .errors import BagError, ConfigError, ContractError, ImageError, ViewselError
-from .images import (
+from viewsel_ros.errors import BagError, ConfigError, ContractError, ImageError, ViewselError
+from viewsel_ros.io.images import (
     COMPRESSED_FORMATS,
     RAW_ENCODINGS,
     as_uint8_buffer,
@@ -88,7 +88,7 @@ if sys.version_info >= (3, 14):  # pragma: no cover
 else:
     from backports import zstd
 
-log = logging.getLogger("viewsel_ros.bags")
+log = logging.getLogger("viewsel_ros.io.bags")
 
 #: Storage plugins :class:`ContractWriter` can write.
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
@@ -684,7 +684,7 @@ class TrialReader:
     objects whose ``images`` are ``{view name: (H, W, 3) uint8 RGB}`` and whose ``label`` is set.
     See the module docstring for ids, labels and the size policy. Iterating again re-reads.
     Images are writable arrays that own their memory (the zero-copy ``rgb8`` view of
-    :func:`~viewsel_ros.images.decode_image` is copied once, so the message bytes are freed).
+    :func:`~viewsel_ros.io.images.decode_image` is copied once, so the message bytes are freed).
 
     Args:
         paths: one bag or several (see :func:`open_bag`).
@@ -696,7 +696,7 @@ class TrialReader:
 
     Attributes (after iterating):
         dropped: ``[(trial id, reason)]``.
-        warnings: every warning given (also logged to ``viewsel_ros.bags``).
+        warnings: every warning given (also logged to ``viewsel_ros.io.bags``).
         stats: counts ``bags, triggers, trials, dropped, orphan_images, orphan_outcomes,
             resized, relabelled``.
         config: the views configuration in use. expected_trials: trigger count from the index.
@@ -875,7 +875,7 @@ class ContractWriter:
         path: the rosbag2 directory to create (must not exist).
         config: the views file (topics, frame_id).
         storage: ``"mcap"`` or ``"sqlite3"``.
-        image_format: a raw encoding (:data:`viewsel_ros.images.RAW_ENCODINGS`, written as
+        image_format: a raw encoding (:data:`viewsel_ros.io.images.RAW_ENCODINGS`, written as
             ``sensor_msgs/msg/Image``) or ``"jpeg"``/``"png"`` (``CompressedImage``).
         jpeg_quality: quality of JPEG images.
         compression: zstd compression, one of :data:`COMPRESSIONS` (``"storage"`` = compressed

@@ -23,16 +23,15 @@ import base64
 import html
 import json
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .contract import ViewsConfig
-from .errors import DataError, ImageError
+from viewsel_ros.contract import ViewsConfig
+from viewsel_ros.fsutil import atomic_write, png_bytes
+from viewsel_ros.errors import DataError, ImageError
 
 REPORT_SCHEMA = "viewsel.report/1"
 
@@ -46,7 +45,7 @@ HEATMAP_MAX_VIEWS = 8
 #: how the cell grid is spread over a thumbnail: "nearest" is the paper's definition (a pixel's weight is its
 #: cell's weight); "linear" would smooth it
 HEATMAP_INTERPOLATION = "nearest"
-#: colour map (a name of viewsel_ros.heatmap.COLORMAPS) and blending weight of the heat-map gallery
+#: colour map (a name of viewsel_ros.vision.overlay.COLORMAPS) and blending weight of the heat-map gallery
 HEATMAP_COLORMAP = "jet"
 HEATMAP_ALPHA = 0.5
 
@@ -205,14 +204,7 @@ def _thumb_array(img: Any, where: str) -> np.ndarray:
 
 def _png_uri(arr: np.ndarray, where: str) -> str:
     """A (h, w) grey or (h, w, 3) RGB uint8 array as a PNG data URI."""
-    import cv2
-
-    if arr.ndim == 3:
-        arr = cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_RGB2BGR)
-    ok, buf = cv2.imencode(".png", np.ascontiguousarray(arr))
-    if not ok:  # pragma: no cover - cv2 only fails on shapes rejected by _thumb_array
-        raise ImageError(where, "could not encode the example image as PNG", "")
-    return "data:image/png;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+    return "data:image/png;base64," + base64.b64encode(png_bytes(arr, where=where)).decode("ascii")
 
 
 def _thumb_uri(img: Any, where: str) -> str:
@@ -1298,8 +1290,8 @@ def _thumb_box(box: Sequence[float], size: Sequence[float], tw: int, th: int) ->
 
 def _heat_figure(view: str, i: int, ent: dict[str, Any], img: Any, vmax: float, det: str) -> tuple[str, str]:
     """One gallery figure (HTML) and, if the map could not be drawn, why not."""
-    from .errors import ConfigError
-    from .heatmap import overlay
+    from viewsel_ros.errors import ConfigError
+    from viewsel_ros.vision.overlay import overlay
 
     why = "" if img is not None else "no example image for this trial"
     pic = '<span class="none">no example image</span>'
@@ -1338,7 +1330,7 @@ def _heat_legend(vmax: float) -> str:
     """A gradient bar of the gallery's colour map, 0 → vmax."""
     import cv2
 
-    from .heatmap import COLORMAPS
+    from viewsel_ros.vision.overlay import COLORMAPS
 
     n = 17
     ramp = np.round(np.linspace(0, 255, n)).astype(np.uint8)[None, :]
@@ -1609,7 +1601,7 @@ def write_html(path: str | Path, report: Mapping, views: ViewsConfig | None,
         DataError, ImageError: see :func:`render_html`.
         ConfigError: the directory of ``path`` does not exist or is not writable.
     """
-    from .errors import ConfigError
+    from viewsel_ros.errors import ConfigError
 
     path = Path(path)
     text = render_html(report, views, examples, title=title)
@@ -1617,17 +1609,7 @@ def write_html(path: str | Path, report: Mapping, views: ViewsConfig | None,
     if not parent.is_dir():
         raise ConfigError(str(path), f"directory {parent} does not exist", "create it or choose another --html path")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+        return atomic_write(path, text)
     except OSError as exc:
         raise ConfigError(str(path), f"cannot write in {parent}: {exc.strerror}",
                           "choose a writable --html path") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path

@@ -27,9 +27,9 @@ Nested estimate of active selection (:func:`evaluate_active`)
     splits (so static, active, fallback and oracle compare paired, repeat by repeat): the inner
     CV's out-of-fold predictions (the same inner splits as the static estimate) give the
     correctness labels and the static tie-break order; the detectors' calibration is fitted as
-    :class:`~viewsel_ros.detectors.SVMDetector` fits it (Platt on its own stratified
+    :class:`~viewsel_ros.learn.svm.SVMDetector` fits it (Platt on its own stratified
     ``calibration_folds`` of the outer training part); the IOV, all ``S_{v,c}`` and the fallback
-    thresholds are learned from those (:class:`~viewsel_ros.selection.ActiveSelector`); then each
+    thresholds are learned from those (:class:`~viewsel_ros.learn.active.ActiveSelector`); then each
     outer test trial gets IOV -> OCV -> outcome from the detectors trained on the whole outer
     training part. The oracle counts a trial as right when any view's outer out-of-fold detector
     is right on it (an upper bound no selector can beat). :func:`fit_active` is the same procedure
@@ -61,10 +61,14 @@ from sklearn.base import clone
 from sklearn.model_selection import RepeatedStratifiedKFold, StratifiedKFold
 from threadpoolctl import threadpool_limits
 
-from .detectors import _platt, decisions_to_index, oof_decisions
-from .errors import ConfigError, DataError
-from .linear import _used_from_path, fallback_path, proba_from_decisions
-from .selection import ActiveSelector, choose_view, majority_correct, rank_views, select_mode
+from viewsel_ros.learn.smo import oof_decisions, platt
+from viewsel_ros.errors import ConfigError, DataError
+from viewsel_ros.runtime.fallback import fallback_predict
+from viewsel_ros.runtime.linear import decisions_to_index, proba_from_decisions
+from viewsel_ros.learn.active import ActiveSelector, majority_correct
+from viewsel_ros.learn.mode import select_mode
+from viewsel_ros.learn.static import choose_view, rank_views
+from viewsel_ros.progress import Progress
 
 __all__ = [
     "DETECTORS",
@@ -87,7 +91,6 @@ _SVM_CV_PARAMS = ("C", "tol")
 # SVMDetector parameters that do not change its predictions (only predict_proba).
 _SVM_IGNORED = ("calibration", "calibration_folds", "random_state")
 
-Progress = Callable[[int, int, str], None]
 Splits = Sequence[tuple[np.ndarray, np.ndarray]]
 
 
@@ -285,9 +288,9 @@ def _fold_decider(detector: Any, params: Mapping[str, Any] | None
 
 
 def _forest_settings(params: Mapping[str, Any] | None, seed: int | None) -> dict[str, Any]:
-    """Validated :class:`~viewsel_ros.forest.DiscriminativeForest` parameters (``oob_score`` on:
+    """Validated :class:`~viewsel_ros.learn.forest.DiscriminativeForest` parameters (``oob_score`` on:
     the forest's out-of-bag outputs replace the inner CV; ``random_state`` defaults to ``seed``)."""
-    from .forest import DiscriminativeForest
+    from viewsel_ros.learn.forest import DiscriminativeForest
 
     p = dict(params or {})
     allowed = sorted(set(DiscriminativeForest().get_params()) - {"oob_score"})
@@ -326,7 +329,7 @@ def _forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat
     ``random_state`` itself (the model a bundle stores), otherwise fold f with
     :func:`forest_fold_seed`.
     """
-    from .forest import DiscriminativeForest
+    from viewsel_ros.learn.forest import DiscriminativeForest
 
     base = {k: v for k, v in settings.items() if k not in ("random_state", "oob_score")}
     rs = int(settings["random_state"])
@@ -571,7 +574,7 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         splits: outer folds (whole repeats); default ``make_splits(y, folds, repeats, seed or 0)``.
         detector: ``"svm"``, ``"forest"`` or an unfitted scikit-learn classifier.
         params: parameters of a named detector (SVM: ``{"C": ..., "tol": ...}``; forest: any
-            :class:`~viewsel_ros.forest.DiscriminativeForest` parameter but ``oob_score``).
+            :class:`~viewsel_ros.learn.forest.DiscriminativeForest` parameter but ``oob_score``).
         folds, repeats: protocol used when ``splits`` is None.
         seed: seed of the default splits and of the inner splits (inner fold f uses
             ``SeedSequence([seed, f])``); ``None`` derives the inner seeds from the outer splits.
@@ -788,7 +791,7 @@ def _platt_views(oof_dec: np.ndarray | None, y_loc: np.ndarray, n: int, n_out: i
         return a, b
     for v in range(n):
         for o in range(n_out):
-            a[v, o], b[v, o] = _platt(oof_dec[:, v, o], (y_loc == 1) if n_out == 1 else (y_loc == o))
+            a[v, o], b[v, o] = platt(oof_dec[:, v, o], (y_loc == 1) if n_out == 1 else (y_loc == o))
     return a, b
 
 
@@ -943,6 +946,53 @@ def _check_budgets(budgets: Sequence[int] | None, n: int) -> list[int]:
     return sorted(out)
 
 
+@dataclass(frozen=True)
+class FallbackOutcomes:
+    """What the evaluation scores for held-out trials under each fallback budget.
+
+    Attributes:
+        rank: (T, n) views best first. pred: (B, T) class index. n_used: (B, T) views classified.
+        views: list of B (T, budget) arrays of the views classified (-1 beyond ``n_used``).
+        images: (B, T) images acquired (the IOV's included when it was not classified).
+    """
+
+    rank: np.ndarray
+    pred: np.ndarray
+    n_used: np.ndarray
+    views: list[np.ndarray]
+    images: np.ndarray
+
+
+def fallback_outcomes(selector: ActiveSelector, x_iov: np.ndarray, proba: np.ndarray, pred: np.ndarray,
+                      budgets: Sequence[int]) -> FallbackOutcomes:
+    """The scored path of active selection + fallback on held-out trials: IOV -> ranking -> the
+    one fallback rule (:func:`viewsel_ros.runtime.fallback.fallback_predict`) at each budget.
+
+    Args:
+        selector: a fitted :class:`~viewsel_ros.learn.active.ActiveSelector`.
+        x_iov: (T, D) the trials' IOV features.
+        proba: (T, n, k) every view's calibrated probabilities.
+        pred: (T, n) every view's decided class index.
+        budgets: fallback budgets (1 = plain active selection).
+    """
+    rank = selector.rank(x_iov)
+    T = rank.shape[0]
+    needs_iov = not selector.context_free_
+    nb = len(budgets)
+    out_pred = np.empty((nb, T), dtype=np.intp)
+    out_used = np.empty((nb, T), dtype=np.intp)
+    images = np.empty((nb, T), dtype=np.intp)
+    views = []
+    for i, b in enumerate(budgets):
+        res = fallback_predict(rank, proba, float(selector.thresholds_[b - 1]), int(b), preds_per_view=pred,
+                               fusion=selector.fusion)
+        out_pred[i], out_used[i] = res.pred, res.n_used
+        took_iov = (res.views == selector.iov_).any(axis=1)
+        images[i] = res.n_used + (needs_iov & ~took_iov)
+        views.append(res.views)
+    return FallbackOutcomes(rank=rank, pred=out_pred, n_used=out_used, views=views, images=images)
+
+
 def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Splits | None = None, *,
                     X_iov: np.ndarray | None = None, detector: str = "svm", params: Mapping[str, Any] | None = None,
                     static_result: Mapping[str, Any] | None = None, generic_views: Sequence[str] = (),
@@ -982,8 +1032,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         seed: seed of the default splits, the inner splits (as :func:`evaluate_static`) and of
             :func:`fit_active` on all data; ``None`` derives inner seeds from the outer splits.
         inner_repeats: repeats of the inner CV that makes the correctness labels.
-        selector_params: :class:`~viewsel_ros.selection.ActiveSelector` parameters.
-        mode_margin, mode_z: the rule of :func:`~viewsel_ros.selection.select_mode`.
+        selector_params: :class:`~viewsel_ros.learn.active.ActiveSelector` parameters.
+        mode_margin, mode_z: the rule of :func:`~viewsel_ros.learn.active.select_mode`.
         progress: ``progress(done, total, text)`` after each view of the CV pass and each outer fold.
         n_jobs: parallel threads for the per-view CV pass (None: min(2, CPUs)); the outer folds'
             selectors are fitted one after the other (their many small array operations hold
@@ -1092,20 +1142,10 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         r = rep_of[f]
         rank = sel.rank(Xi[te, sel.iov_])
         pred_te = vp.pred[r, te].astype(np.intp)  # (t_te, n)
-        path = fallback_path(rank, proba_te, pred_te, sel.fusion)
         rows = np.arange(te.size)
-        needs_iov = not sel.context_free_
-        fb_pred = np.empty((nb, te.size), dtype=np.intp)
-        fb_used = np.empty((nb, te.size), dtype=np.intp)
-        fb_img = np.empty((nb, te.size), dtype=np.intp)
-        for i, b in enumerate(blist):
-            used = _used_from_path(path.confidence, np.full(te.size, sel.thresholds_[b - 1]), b)
-            fb_pred[i] = path.pred[rows, used - 1]
-            fb_used[i] = used
-            took_iov = (rank[:, :b] == sel.iov_) & (np.arange(b)[None, :] < used[:, None])
-            fb_img[i] = used + (needs_iov & ~took_iov.any(axis=1))
+        fb = fallback_outcomes(sel, Xi[te, sel.iov_], proba_te, pred_te, blist)
         return {"iov": sel.iov_, "ocv": rank[:, 0], "static": int(inp["static_rank"][0]),
-                "active": pred_te[rows, rank[:, 0]], "fb_pred": fb_pred, "fb_used": fb_used, "fb_img": fb_img,
+                "active": pred_te[rows, rank[:, 0]], "fb_pred": fb.pred, "fb_used": fb.n_used, "fb_img": fb.images,
                 "thresholds": sel.thresholds_[np.asarray(blist) - 1]}
 
     results: list[dict[str, Any] | None] = [None] * F
