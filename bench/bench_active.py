@@ -21,7 +21,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from viewsel_ros.evaluate.cv import evaluate_active, evaluate_static, make_splits  # noqa: E402
+from viewsel_ros.evaluate.active import evaluate_active  # noqa: E402
+
+from viewsel_ros.evaluate.cv import make_splits  # noqa: E402
+
+from viewsel_ros.evaluate.static import evaluate_static  # noqa: E402
 from viewsel_ros.learn.active import ActiveSelector  # noqa: E402
 
 

@@ -19,7 +19,8 @@ import numpy as np  # noqa: E402
 from sklearn.svm import SVC, LinearSVC  # noqa: E402
 
 from viewsel_ros.learn.smo import oof_decisions  # noqa: E402
-from viewsel_ros.evaluate.cv import evaluate_static, make_splits  # noqa: E402
+from viewsel_ros.evaluate.cv import make_splits  # noqa: E402
+from viewsel_ros.evaluate.static import evaluate_static  # noqa: E402
 
 
 def data(D: int, planted: bool, m: int = 40, n: int = 20, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

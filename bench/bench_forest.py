@@ -34,8 +34,11 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from viewsel_ros.evaluate.cv import (cross_val_view_predictions, evaluate_active, evaluate_static, make_splits,
-                                    view_scores)
+from viewsel_ros.evaluate.active import evaluate_active
+
+from viewsel_ros.evaluate.cv import cross_val_view_predictions, make_splits, view_scores
+
+from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.learn.forest import DiscriminativeForest
 
 REPO = Path(__file__).resolve().parents[1]

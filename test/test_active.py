@@ -15,13 +15,10 @@ from sklearn.base import clone
 
 from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.errors import BundleError, ConfigError, DataError
-from viewsel_ros.evaluate.cv import (
-    build_report,
-    evaluate_active,
-    evaluate_static,
-    fit_active,
-    make_splits,
-)
+from viewsel_ros.evaluate.active import evaluate_active, fit_active
+from viewsel_ros.evaluate.cv import make_splits
+from viewsel_ros.evaluate.report import build_report
+from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.learn.active import ActiveSelector, majority_correct
 from viewsel_ros.learn.mode import select_mode
 from viewsel_ros.runtime.active import DEGENERATE_SCORE, ActiveRuntime, rank_by_scores

@@ -45,7 +45,7 @@ def test_demo_refuses_bad_repeats(capsys):
 
 def test_forest_cv_names_the_fold_whose_training_part_is_too_small():
     from viewsel_ros.errors import DataError
-    from viewsel_ros.evaluate.cv import evaluate_static
+    from viewsel_ros.evaluate.static import evaluate_static
 
     rng = np.random.default_rng(0)
     X = rng.random((5, 2, 4 * 49)).astype(np.float32)

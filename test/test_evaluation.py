@@ -10,17 +10,9 @@ from sklearn.linear_model import LogisticRegression
 
 from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.errors import ConfigError, DataError
-from viewsel_ros.evaluate.cv import (
-    REPORT_SCHEMA,
-    ViewPredictions,
-    _inner_splits,
-    _repeat_structure,
-    build_report,
-    cross_val_view_predictions,
-    evaluate_static,
-    make_splits,
-    view_scores,
-)
+from viewsel_ros.evaluate.cv import ViewPredictions, inner_splits, repeat_structure, cross_val_view_predictions, make_splits, view_scores
+from viewsel_ros.evaluate.report import REPORT_SCHEMA, build_report
+from viewsel_ros.evaluate.static import evaluate_static
 
 VIEWS6 = [f"view_{i:02d}" for i in range(6)]
 
@@ -81,11 +73,11 @@ def test_splits_validation() -> None:
     y = np.array(["a", "b"] * 6)
     sp = make_splits(y, folds=3, repeats=2)
     with pytest.raises(DataError, match="do not test every trial once"):
-        _repeat_structure(sp[:4], 12)
+        repeat_structure(sp[:4], 12)
     twice = [sp[0], sp[0]] + sp[1:3]
     with pytest.raises(DataError, match="tests a trial twice"):
-        _repeat_structure(twice, 12)
-    _, rep_of, ks = _repeat_structure(sp, 12)
+        repeat_structure(twice, 12)
+    _, rep_of, ks = repeat_structure(sp, 12)
     np.testing.assert_array_equal(rep_of, [0, 0, 0, 1, 1, 1])
     np.testing.assert_array_equal(ks, [3, 3])
 
@@ -175,8 +167,8 @@ def test_nested_inner_splits_stay_inside_outer_training_part() -> None:
     X, y = planted()
     classes, y_idx = np.unique(y, return_inverse=True)
     sp = make_splits(y, folds=10, repeats=2, seed=0)
-    outer, rep_of, ks = _repeat_structure(sp, 40)
-    inner, inner_ks = _inner_splits(y_idx, classes, outer, rep_of, ks, 2, 0)
+    outer, rep_of, ks = repeat_structure(sp, 40)
+    inner, inner_ks = inner_splits(y_idx, classes, outer, rep_of, ks, 2, 0)
     for (tr, te), isp, k in zip(outer, inner, inner_ks):
         assert len(isp) == 2 * k
         for itr, ite in isp:
@@ -185,8 +177,8 @@ def test_nested_inner_splits_stay_inside_outer_training_part() -> None:
     with pytest.raises(DataError, match="outer fold 0 holds 1 trial\\(s\\) of class 'a'"):
         y2 = np.array(["a"] * 2 + ["b"] * 10)
         c2, i2 = np.unique(y2, return_inverse=True)
-        o2, r2, k2 = _repeat_structure(make_splits(y2, 2, 1, 0), 12)
-        _inner_splits(i2, c2, o2, r2, k2, 1, 0)
+        o2, r2, k2 = repeat_structure(make_splits(y2, 2, 1, 0), 12)
+        inner_splits(i2, c2, o2, r2, k2, 1, 0)
 
 
 def test_generic_estimator_detector() -> None:

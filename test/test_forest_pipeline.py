@@ -18,7 +18,9 @@ from viewsel_ros.runtime.model import VerifierModel
 from viewsel_ros.cli.main import main
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BundleError, ConfigError
-from viewsel_ros.evaluate.cv import evaluate_static, fit_active, make_splits
+from viewsel_ros.evaluate.active import fit_active
+from viewsel_ros.evaluate.cv import make_splits
+from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.learn.forest import DiscriminativeForest
 from viewsel_ros.training import LoadOptions, load_dataset
 

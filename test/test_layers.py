@@ -17,8 +17,9 @@ PACKAGE = Path(__file__).resolve().parents[1] / "viewsel_ros"
 
 #: Layers, lowest first. A module may import its own package (folder) and any lower layer.
 LAYERS: list[tuple[str, ...]] = [
-    ("errors", "fsutil", "progress"),
-    ("contract",),
+    ("errors",),
+    ("fsutil", "progress"),
+    ("contract",),        # the recording contract (views file, labels, segmentation)
     ("io", "vision"),
     ("runtime", "sim"),   # what the robot runs (numpy + onnxruntime); the simulated rig
     ("learn",),           # scikit-learn estimators; predict through runtime

@@ -14,7 +14,9 @@ from sklearn.linear_model import LogisticRegression
 
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import ConfigError, DataError, ImageError
-from viewsel_ros.evaluate.cv import build_report, evaluate_static, make_splits
+from viewsel_ros.evaluate.cv import make_splits
+from viewsel_ros.evaluate.report import build_report
+from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.viz.report import MAX_THUMB, _quat_matrix, render_html, write_html
 from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, look_at_quaternion, views_config
 

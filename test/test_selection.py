@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from viewsel_ros.errors import DataError
-from viewsel_ros.evaluate.cv import evaluate_static, make_splits
+from viewsel_ros.evaluate.cv import make_splits
+from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.learn.static import choose_view, rank_views
 
 

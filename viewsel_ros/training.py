@@ -245,7 +245,10 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
             (ActiveSelector, info)}}`` (info of the forest holds the all-trial forests), so
             :func:`train` does not fit them again.
     """
-    from viewsel_ros.evaluate.cv import build_report, evaluate_active, evaluate_static, make_splits
+    from viewsel_ros.evaluate.active import evaluate_active
+    from viewsel_ros.evaluate.cv import make_splits
+    from viewsel_ros.evaluate.report import build_report
+    from viewsel_ros.evaluate.static import evaluate_static
 
     ds = loaded.dataset
     detectors = detector_names(list(detectors))
@@ -359,7 +362,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     (:func:`choose_detector`; the reason is in the manifest's ``training.mode``)."""
     from viewsel_ros.bundle import Bundle
     from viewsel_ros.learn.svm import SVMDetector
-    from viewsel_ros.evaluate.cv import _forest_settings
+    from viewsel_ros.evaluate.deciders import forest_settings
 
     names = detector_names(detector)
     vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES]
@@ -374,7 +377,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     fitted = models.get("active", {}).get(detector)
     detectors = {}
     if detector == "forest":
-        settings = _forest_settings(forest_params, seed)
+        settings = forest_settings(forest_params, seed)
         params = {k: v for k, v in settings.items() if k != "oob_score"}
         if fitted is not None:
             forests = fitted[1]["forests"]
