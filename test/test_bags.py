@@ -509,16 +509,15 @@ def test_inspect_duplicate_ids_across_bags(tmp_path: Path) -> None:
 
 # ===================================================================================== interop
 needs_interop = pytest.mark.skipif(not INTEROP.is_dir(), reason="../shared/interop is absent (fresh clone)")
+#: The one interop bag that cannot be read: its topics are not CDR-serialised (rosbag2's own test data).
+WRONG_RMW = INTEROP / "rosbag2" / "rosbag2_tests" / "resources" / "mcap" / "wrong_rmw_test"
 
 
 @needs_interop
-@pytest.mark.parametrize("bag", interop_bags(), ids=lambda p: str(p.relative_to(INTEROP)))
-def test_interop_bags_are_inspected_or_rejected_clearly(bag: Path) -> None:
-    try:
-        report = inspect_bags(bag)
-    except BagError as exc:
-        assert str(bag) in str(exc) and exc.fix
-        return
+@pytest.mark.parametrize("bag", [b for b in interop_bags() if b != WRONG_RMW],
+                         ids=lambda p: str(p.relative_to(INTEROP)))
+def test_interop_bags_are_inspected(bag: Path) -> None:
+    report = inspect_bags(bag)
     assert report.to_text().startswith(f"bag {bag}")
     with open_bag(bag) as b:  # every message is read (none hidden by QoS or compression quirks)
         assert sum(1 for _ in b.messages()) == b.message_count == sum(t.count for t in b.topics.values())
@@ -526,6 +525,17 @@ def test_interop_bags_are_inspected_or_rejected_clearly(bag: Path) -> None:
     with pytest.raises(ContractError, match="not a viewsel recording") as err:
         TrialReader(bag)
     assert str(bag) in str(err.value) and err.value.fix
+
+
+@needs_interop
+def test_interop_bag_of_another_serialization_format_is_refused_clearly() -> None:
+    assert WRONG_RMW in interop_bags()
+    for read in (open_bag, inspect_bags, TrialReader):
+        with pytest.raises(BagError) as err:
+            read(WRONG_RMW)
+        assert (err.value.where, err.value.problem, err.value.fix) == (
+            str(WRONG_RMW), "cannot open the bag: Serialization format {'wrong_format'} is not supported.",
+            "only CDR-serialised bags (the ROS 2 default) can be read; record with the default rmw")
 
 
 @needs_interop
