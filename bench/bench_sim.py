@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from viewsel_ros.sim.generate import make_scene  # noqa: E402
+from viewsel_ros.sim.scenes import make_scene  # noqa: E402
 
 
 def bench_scene(name: str, trials: int, width: int, height: int) -> None:

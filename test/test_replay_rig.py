@@ -33,7 +33,8 @@ from viewsel_ros.nodes.harness import LiveHarness
 from viewsel_ros.io.bags import ContractWriter
 from viewsel_ros.contract import Pose, ViewsConfig
 from viewsel_ros.errors import BagError
-from viewsel_ros.nodes.replay_rig import ReplayRigNode, pose_distance
+from viewsel_ros.nodes.replay_rig import ReplayRigNode
+from viewsel_ros.nodes.ros import pose_distance
 from viewsel_ros.nodes.ros import EVENT_QOS, camera_qos, image_to_rgb, pose_to_msg, stamp_ns
 from viewsel_ros.sim.drawn.rig import default_views, views_config
 

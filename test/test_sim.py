@@ -16,8 +16,9 @@ import yaml
 from viewsel_ros.io.bags import TrialReader
 from viewsel_ros.contract import Pose, ViewsConfig
 from viewsel_ros.errors import BagError, ConfigError
+from viewsel_ros.sim import geometry as geo
 from viewsel_ros.sim import scene as mr
-from viewsel_ros.sim.drawn.rig import look_at_quaternion
+from viewsel_ros.sim.geometry import look_at_quaternion
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "bags" / "insertion_40"
@@ -50,23 +51,23 @@ def _geom(scene, name: str) -> int:
 
 # ===================================================================================== camera poses
 def test_pose_to_mujoco_maps_forward_to_minus_z_and_up_to_plus_y() -> None:
-    pose = mr.look_at_pose((0.4, -0.3, 0.5), (0.0, 0.1, 0.05))
-    pos, quat = mr.pose_to_mujoco(pose)
+    pose = geo.look_at_pose((0.4, -0.3, 0.5), (0.0, 0.1, 0.05))
+    pos, quat = geo.pose_to_mujoco(pose)
     w, x, y, z = quat
-    r = mr.quaternion_to_matrix((x, y, z, w))  # MuJoCo camera axes in the world
+    r = geo.quaternion_to_matrix((x, y, z, w))  # MuJoCo camera axes in the world
     forward = np.array([-0.4, 0.4, -0.45]) / np.linalg.norm([-0.4, 0.4, -0.45])
     assert np.allclose(pos, [0.4, -0.3, 0.5])
     assert np.allclose(-r[:, 2], forward, atol=1e-9)  # MuJoCo looks along -z
     assert r[2, 1] > 0 and abs(r[2, 0]) < 1e-9  # +y (image up) has a positive world z, x (right) is level
-    back = mr.mujoco_to_pose(pos, quat)
-    assert np.allclose(mr.quaternion_to_matrix(back.orientation), mr.quaternion_to_matrix(pose.orientation))
+    back = geo.mujoco_to_pose(pos, quat)
+    assert np.allclose(geo.quaternion_to_matrix(back.orientation), geo.quaternion_to_matrix(pose.orientation))
 
 
 def test_project_follows_rep103_left_is_left_up_is_up() -> None:
-    pose = mr.look_at_pose((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # looking along -x: camera left = world -y
-    u, v, depth = mr.project(pose, (0.0, 0.0, 0.0), 320, 240)
+    pose = geo.look_at_pose((1.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # looking along -x: camera left = world -y
+    u, v, depth = geo.project(pose, (0.0, 0.0, 0.0), 320, 240)
     assert (u, v) == pytest.approx((160.0, 120.0)) and depth == pytest.approx(1.0)
-    u, v, _ = mr.project(pose, (0.0, -0.1, 0.1), 320, 240)
+    u, v, _ = geo.project(pose, (0.0, -0.1, 0.1), 320, 240)
     assert u < 160 and v < 120  # left and up in the image
 
 
@@ -80,7 +81,7 @@ def test_views_file_poses_are_valid_and_look_at_their_points_of_interest(inserti
         assert view.name == spec.name and view.topic == f"/viewsel/{spec.name}/image"
         assert math.isclose(sum(q * q for q in view.pose.orientation), 1.0, abs_tol=1e-6)
         assert math.dist(view.pose.position, spec.poi) == pytest.approx(spec.distance, rel=1e-6)
-        u, v, depth = mr.project(view.pose, spec.poi, 320, 240)
+        u, v, depth = geo.project(view.pose, spec.poi, 320, 240)
         assert (u, v) == pytest.approx((160, 120), abs=1e-3) and depth > 0
         # the same convention as the drawn rig
         assert view.pose.orientation == pytest.approx(look_at_quaternion(view.pose.position, spec.poi))
@@ -99,12 +100,12 @@ def test_camera_from_a_views_file_pose_sees_its_target_in_the_image_centre(inser
         assert set(centre.ravel()) <= peg, name  # the target (on the leg or the gripper) is at the centre
         if name == "view_12":  # mid ring: the wrist is above the target, in the upper half where projected
             d = insertion.data
-            u, v, _ = mr.project(cfg.view(name).pose, d.geom_xpos[wrist], 320, 240)
+            u, v, _ = geo.project(cfg.view(name).pose, d.geom_xpos[wrist], 320, 240)
             assert v < 120 and seg[int(v), int(u)] == wrist, name
 
 
 def test_camera_handedness_the_left_side_appears_right_from_the_front(two_sided) -> None:
-    front = mr.look_at_pose((1.6, 0.0, 0.4), (0.0, 0.0, 0.25))  # looking back along -x: image left = -y
+    front = geo.look_at_pose((1.6, 0.0, 0.4), (0.0, 0.0, 0.25))  # looking back along -x: image left = -y
     agent = {_geom(two_sided, n) for n in ("torso", "head", "leg_a", "leg_b")}
     for side, right_half in (("left", True), ("right", False)):
         two_sided.run_trial(0, side=side, n_clutter=0)
@@ -199,7 +200,7 @@ def test_bad_trial_options_name_the_problem(insertion) -> None:
     with pytest.raises(ConfigError, match="unknown intent 'maybe'"):
         insertion.run_trial(0, intent="maybe")
     with pytest.raises(ConfigError, match="seed -1 and trial index 0 must be >= 0"):
-        mr.trial_rng(-1, "insertion", 0)
+        geo.trial_rng(-1, "insertion", 0)
 
 
 # ===================================================================================== determinism

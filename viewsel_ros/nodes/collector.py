@@ -109,31 +109,11 @@ from std_msgs.msg import Header, String
 from viewsel_ros.contract import View, ViewsConfig
 from viewsel_ros.errors import ImageError
 from viewsel_ros.io.images import check_image_fields, compressed_kind
-from viewsel_ros.nodes.ros import (set_up_or_destroy, EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
+from viewsel_ros.nodes.ros import (set_up_or_destroy, as_string_list, string_list, EVENT_QOS, camera_qos, declare, integer_in, non_negative, now_ns, one_of, pose_stamped,
                   positive, run_node, sleep, stamp_ns, to_stamp, validate_on_set, wait_for)
 
 NODE_NAME = "viewsel_collector"
 IMAGE_MSG = {"raw": Image, "compressed": CompressedImage}
-
-
-# ============================================================================ shared helpers
-# (replay_rig.py imports them from here; candidates for nodes/ros.py)
-def as_string_list(value: Any) -> list[str]:
-    """A dynamically typed string-array parameter as a list: None/"" → [], ``"a"`` → ["a"], lists kept."""
-    if value is None:
-        return []
-    if isinstance(value, str):
-        return [value] if value.strip() else []
-    return [str(v) for v in value]
-
-
-def string_list(value: Any) -> str:
-    """Check: one string or a list of non-empty strings ("" when fine, else the reason)."""
-    if isinstance(value, str):
-        return ""
-    if isinstance(value, (list, tuple)) and all(isinstance(v, str) and v.strip() for v in value):
-        return ""
-    return "must be a list of non-empty strings, e.g. [a, b]"
 
 
 def image_problem(msg: Image | CompressedImage, where: str = "") -> str:

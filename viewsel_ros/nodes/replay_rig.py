@@ -94,22 +94,10 @@ from viewsel_ros.io.bags import TrialReader
 from viewsel_ros.contract import Pose, Trial, View, ViewsConfig, load_labels_csv
 from viewsel_ros.errors import ViewselError
 from viewsel_ros.io.images import encode_compressed, encode_image
-from viewsel_ros.nodes.collector import as_string_list, string_list
-from viewsel_ros.nodes.ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
+from viewsel_ros.nodes.ros import (TrialTimers, as_string_list, pose_distance, string_list, declare_image_output, set_up_or_destroy, EVENT_QOS, RELIABILITY, declare, integer_in, msg_to_pose, non_negative, now_ns, one_of,
                   pose_stamped, positive, run_node, sleep, to_stamp, validate_on_set)
 
 NODE_NAME = "viewsel_replay_rig"
-
-
-def pose_distance(a: Pose, b: Pose) -> tuple[float, float]:
-    """Position distance (m) and rotation angle (rad) between two poses."""
-    d = math.dist(a.position, b.position)
-    qa, qb = np.asarray(a.orientation, float), np.asarray(b.orientation, float)
-    na, nb = np.linalg.norm(qa), np.linalg.norm(qb)
-    if na < 1e-9 or nb < 1e-9:
-        return d, math.pi
-    dot = abs(float(np.dot(qa / na, qb / nb)))
-    return d, 2.0 * math.acos(min(1.0, dot))
 
 
 class ReplayRigNode(Node):

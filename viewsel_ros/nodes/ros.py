@@ -6,6 +6,7 @@ Only this package's shell (``viewsel_ros.nodes``) imports rclpy; the core never 
 from __future__ import annotations
 
 import array
+import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -114,6 +115,35 @@ def pose_stamped(pose: Pose, frame_id: str, stamp_ns_: int) -> PoseStamped:
 
 
 # ----------------------------------------------------------------------------- parameters
+def pose_distance(a: Pose, b: Pose) -> tuple[float, float]:
+    """Position distance (m) and rotation angle (rad) between two poses."""
+    d = math.dist(a.position, b.position)
+    qa, qb = np.asarray(a.orientation, float), np.asarray(b.orientation, float)
+    na, nb = np.linalg.norm(qa), np.linalg.norm(qb)
+    if na < 1e-9 or nb < 1e-9:
+        return d, math.pi
+    dot = abs(float(np.dot(qa / na, qb / nb)))
+    return d, 2.0 * math.acos(min(1.0, dot))
+
+
+def as_string_list(value: Any) -> list[str]:
+    """A dynamically typed string-array parameter as a list: None/"" → [], ``"a"`` → ["a"], lists kept."""
+    if value is None:
+        return []
+    if isinstance(value, str):
+        return [value] if value.strip() else []
+    return [str(v) for v in value]
+
+
+def string_list(value: Any) -> str:
+    """Check: one string or a list of non-empty strings ("" when fine, else the reason)."""
+    if isinstance(value, str):
+        return ""
+    if isinstance(value, (list, tuple)) and all(isinstance(v, str) and v.strip() for v in value):
+        return ""
+    return "must be a list of non-empty strings, e.g. [a, b]"
+
+
 Check = Callable[[Any], str]  # returns "" when the value is fine, else the reason
 
 

@@ -114,7 +114,7 @@ from std_srvs.srv import Trigger
 
 from viewsel_ros.contract import Pose
 from viewsel_ros.errors import ViewselError
-from viewsel_ros.nodes.replay_rig import pose_distance
+from viewsel_ros.nodes.ros import pose_distance
 from viewsel_ros.nodes.ros import (TrialTimers, declare_image_output, set_up_or_destroy, EVENT_QOS, LATCHED_QOS, RELIABILITY, a_string, boolean, declare, integer_in, non_negative,
                   now_ns, one_of, pose_stamped, pose_to_msg, positive, rgb_to_compressed, rgb_to_image, run_node,
                   sleep, to_stamp, validate_on_set)
@@ -234,7 +234,7 @@ class SimRigNode(Node):
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
         self._declare_parameters()
-        from viewsel_ros.sim.generate import make_scene
+        from viewsel_ros.sim.scenes import make_scene
 
         options = {"fine_classes": True} if self._fine_classes else {}
         self.scene = scene = make_scene(self._scene_name, seed=self._seed, width=self._width, height=self._height,

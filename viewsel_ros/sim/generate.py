@@ -39,52 +39,13 @@ import yaml
 
 from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BagError, ConfigError, ViewselError
-from viewsel_ros.sim.scene import MujocoScene, require_mujoco
 from viewsel_ros.fsutil import atomic_write
 from viewsel_ros.progress import Progress
+from viewsel_ros.sim.scene import MujocoScene
+from viewsel_ros.sim.scenes import SCENE_NAMES, make_scene
 
-#: Scene names accepted by :func:`make_scene` (``two-sided`` is accepted for ``two_sided``).
-SCENE_NAMES: tuple[str, ...] = ("insertion", "two_sided")
 #: Image formats :func:`generate` writes.
 IMAGE_FORMATS: tuple[str, ...] = ("jpeg", "png", "rgb8")
-
-
-
-def scene_class(name: str) -> type[MujocoScene]:
-    """The scene class for ``name`` (``insertion``, ``two_sided``).
-
-    Raises:
-        ConfigError: an unknown scene name, or MuJoCo is missing.
-    """
-    key = str(name).strip().lower().replace("-", "_")
-    if key not in SCENE_NAMES:
-        raise ConfigError("--scene", f"unknown scene {name!r}", f"use one of {list(SCENE_NAMES)}")
-    require_mujoco(f"scene {key!r}")
-    if key == "insertion":
-        from viewsel_ros.sim.insertion import InsertionScene
-
-        return InsertionScene
-    from viewsel_ros.sim.two_sided import TwoSidedScene
-
-    return TwoSidedScene
-
-
-def make_scene(name: str, *, seed: int = 0, width: int = 320, height: int = 240, **options: Any) -> MujocoScene:
-    """A scene instance by name (see :data:`SCENE_NAMES`); ``options`` go to the scene's constructor.
-
-    Options of ``insertion``: ``fine_classes`` (bool), ``clutter`` ((min, max) objects); of
-    ``two_sided``: ``clutter``; of both: ``views``, ``fovy``, ``jitter_mm``, ``jitter_deg``,
-    ``noise_std``.
-
-    Raises:
-        ConfigError: an unknown scene or option, or MuJoCo is missing.
-    """
-    cls = scene_class(name)
-    try:
-        return cls(seed=seed, width=width, height=height, **options)
-    except TypeError as exc:
-        raise ConfigError(f"scene {name!r}", f"bad option: {exc}",
-                          "see viewsel_ros.sim.generate.make_scene for the options") from None
 
 
 def sidecar_paths(out: str | Path) -> tuple[Path, Path]:
@@ -262,47 +223,6 @@ def _truth_document(sim: MujocoScene, scene: str, seed: int, fmt: str, quality: 
         "views": [v.to_dict() for v in sim.views],
         "trial_states": [{"trial": f"trial_{s.trial:04d}", **s.to_dict()} for s in states],
     }
-
-
-def write_montage(scene: str, path: str | Path, *, seed: int = 0, trial: int = 0, columns: int = 6,
-                  width: int = 320, height: int = 240, scene_options: Mapping[str, Any] | None = None,
-                  noise: bool = True, **trial_options: Any) -> Any:
-    """Render trial ``trial`` of ``scene`` from every view and save the tiles as one PNG at ``path``.
-
-    Args:
-        scene: a scene name.
-        path: the PNG to write.
-        seed, trial: which trial; with ``intent=`` the intent the bag's ground truth records for
-            it, the montage shows exactly trial ``trial`` of the bag generated with ``seed``.
-        columns: tiles per row.
-        width, height: tile size.
-        scene_options: scene options (:func:`make_scene`).
-        noise: add the trial's pixel noise (``False``: clean tiles, a much smaller PNG).
-        **trial_options: passed to the scene's ``run_trial`` (e.g. ``intent="failure"``).
-
-    Returns:
-        The trial's true state.
-    """
-    import cv2
-
-    from viewsel_ros.sim.scene import montage
-
-    with make_scene(scene, seed=seed, width=width, height=height, **dict(scene_options or {})) as sim:
-        state = sim.run_trial(trial, **trial_options)  # type: ignore[attr-defined]
-        images = sim.render_views(noise=noise)
-        caption = {v.name: ("generic" if v.generic else v.ring) + (" [occluded]" if v.name in state.occluded else "")
-                   for v in sim.views}
-        extra = f" ({state.fine_label})" if getattr(state, "fine_label", state.label) != state.label else ""
-        title = (f"{sim.key}, seed {seed}, trial {trial}: {state.label}{extra}"
-                 + (f", {state.side} side" if hasattr(state, "side") else "")
-                 + f" - {len(images)} views at {width}x{height}")
-        img = montage(images, columns=columns, caption=caption, title=title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
-    if not cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR), params):
-        raise ConfigError(str(path), "cannot write the montage", "check the directory exists and is writable")
-    return state
 
 
 def load_truth(path: str | Path) -> dict[str, Any]:

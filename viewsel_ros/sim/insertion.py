@@ -35,27 +35,17 @@ from typing import Any
 import numpy as np
 
 from viewsel_ros.errors import ConfigError
-from viewsel_ros.sim.scene import (
+from viewsel_ros.sim.clutter import (
     CLUTTER_KINDS,
     ClutterItem,
     ClutterPool,
-    Lighting,
-    MujocoScene,
-    Ring,
-    ViewSpec,
-    body_speed,
-    locked,
     clutter_bodies_xml,
     clutter_materials_xml,
     clutter_textures,
-    photo_texture,
-    ring_views,
-    speckle_texture,
-    texture_assets,
-    tile_texture,
-    visual_xml,
-    wood_texture,
 )
+from viewsel_ros.sim.geometry import Ring, ViewSpec, ring_views
+from viewsel_ros.sim.scene import Lighting, MujocoScene, body_speed, locked, visual_xml
+from viewsel_ros.sim.textures import photo_texture, speckle_texture, texture_assets, tile_texture, wood_texture
 from viewsel_ros.sim.scene import mujoco as _mj
 
 #: Half width of the leg's square section (m).
@@ -339,7 +329,7 @@ class InsertionScene(MujocoScene):
         ground-truth file records reproduces trial ``i`` of that bag exactly.
 
         Args:
-            index: trial number (selects the random stream, :func:`~viewsel_ros.sim.scene.trial_rng`).
+            index: trial number (selects the random stream, :func:`~viewsel_ros.sim.geometry.trial_rng`).
             intent: ``"success"``/``"failure"``/``None`` (drawn 50/50).
             offset_mm: start offset (x, y) of the leg's bottom centre (the tilt pivot) from the hole centre.
             tilt_deg, tilt_dir_deg: start tilt and its direction (about the vertical).

@@ -32,26 +32,17 @@ from typing import Any
 import numpy as np
 
 from viewsel_ros.errors import ConfigError
-from viewsel_ros.sim.scene import (
+from viewsel_ros.sim.clutter import (
     CLUTTER_KINDS,
     ClutterItem,
     ClutterPool,
-    Lighting,
-    MujocoScene,
-    Ring,
-    ViewSpec,
-    body_speed,
-    locked,
     clutter_bodies_xml,
     clutter_materials_xml,
     clutter_textures,
-    photo_texture,
-    ring_views,
-    speckle_texture,
-    texture_assets,
-    tile_texture,
-    visual_xml,
 )
+from viewsel_ros.sim.geometry import Ring, ViewSpec, ring_views
+from viewsel_ros.sim.scene import Lighting, MujocoScene, body_speed, locked, visual_xml
+from viewsel_ros.sim.textures import photo_texture, speckle_texture, texture_assets, tile_texture
 from viewsel_ros.sim.scene import mujoco as _mj
 
 #: Handle centre (x, |y|, z) in the car frame (m); the handle is a bar along x.

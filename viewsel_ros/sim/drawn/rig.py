@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from viewsel_ros.contract import Pose, View, ViewsConfig
+from viewsel_ros.sim.geometry import look_at_quaternion
 
 WIDTH, HEIGHT = 320, 240
 
@@ -74,40 +75,6 @@ def views_config(views: list[DrawnView], *, topic_prefix: str = "/viewsel") -> V
                         pose=Pose((x, y, z), look_at_quaternion((x, y, z), (0.0, 0.0, 0.0))),
                         generic=v.zoom < 1.5))
     return ViewsConfig(views=tuple(out), frame_id="world")
-
-
-def look_at_quaternion(eye: tuple[float, float, float], target: tuple[float, float, float]) -> tuple[float, ...]:
-    """Quaternion (x, y, z, w) of a camera at ``eye`` whose +x axis points at ``target`` (REP-103 body frame)."""
-    f = np.asarray(target, float) - np.asarray(eye, float)
-    f /= np.linalg.norm(f) or 1.0
-    up = np.array([0.0, 0.0, 1.0])
-    left = np.cross(up, f)
-    if np.linalg.norm(left) < 1e-9:
-        left = np.array([0.0, 1.0, 0.0])
-    left /= np.linalg.norm(left)
-    up2 = np.cross(f, left)
-    m = np.stack([f, left, up2], axis=1)  # columns: x (forward), y (left), z (up)
-    return rotation_matrix_to_quaternion(m)
-
-
-def rotation_matrix_to_quaternion(m: np.ndarray) -> tuple[float, float, float, float]:
-    """A 3×3 rotation matrix to a unit quaternion (x, y, z, w)."""
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
 
 
 class DrawnRig:

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from viewsel_ros.contract import Pose, View, ViewsConfig
-from viewsel_ros.sim.drawn.rig import look_at_quaternion
+from viewsel_ros.sim.geometry import look_at_quaternion
 
 SIZE = 240
 SUCCESS, FAILURE = "success", "failure"
