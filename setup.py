@@ -10,7 +10,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "bench", "tools"]),
-    package_data={PACKAGE: ["models/*.onnx", "models/NOTICE", "models/*.txt"]},
+    package_data={PACKAGE: ["models/*.onnx", "models/NOTICE", "models/*.txt", "viz/report/*.css", "viz/report/*.js"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

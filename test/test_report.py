@@ -17,8 +17,10 @@ from viewsel_ros.errors import ConfigError, DataError, ImageError
 from viewsel_ros.evaluate.cv import make_splits
 from viewsel_ros.evaluate.report import build_report
 from viewsel_ros.evaluate.static import evaluate_static
-from viewsel_ros.viz.report import MAX_THUMB, _quat_matrix, render_html, write_html
-from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, look_at_quaternion, views_config
+from viewsel_ros.viz.report import MAX_THUMB, render_html, write_html
+from viewsel_ros.viz.report.poses3d import quat_matrix as _quat_matrix
+from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, views_config
+from viewsel_ros.sim.geometry import look_at_quaternion
 
 VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source", "track", "wbr"}
 
@@ -484,7 +486,7 @@ def test_heatmap_gallery_bad_entries_are_skipped_with_a_note(report, rig_views, 
 
 
 def test_heatmap_gallery_shows_the_best_views_only(report, rig_views, examples, monkeypatch):
-    import viewsel_ros.viz.report as rp
+    import viewsel_ros.viz.report.sections as rp
 
     monkeypatch.setattr(rp, "HEATMAP_MAX_VIEWS", 2)
     names = list(report["views"])
