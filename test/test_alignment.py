@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from skimage import data as skdata
 
-from viewsel_ros.vision.alignment import ALIGN_ARRAYS_FORMAT, ViewAlignment, fit_alignment, medoid_index, warp_crop
+from viewsel_ros.vision.alignment import (ALIGN_ARRAYS_FORMAT, ViewAlignment, _common_crop, fit_alignment,
+                                          medoid_index, warp_crop)
 from viewsel_ros.errors import BundleError, ConfigError, DataError, ImageError
 
 SHIFTS = [(0.0, 0.0), (3.3, -2.7), (-5.1, 4.2), (7.75, 1.25), (-2.5, -6.0)]
@@ -56,6 +57,15 @@ def test_recovers_known_shifts(which: str, request) -> None:
         assert a.shape == (h, w, 3)
         raw = im[y:y + h, x:x + w].astype(np.float64)
         assert np.abs(a - ref).mean() < 0.35 * np.abs(raw - ref).mean()
+
+
+def test_translation_crop_does_not_depend_on_the_estimates_last_digits() -> None:
+    # one true shift of (2.5, -6) px as OpenCV 4.6 (1/32 px interpolation inside ECC) and OpenCV 5 estimate
+    # it: the crop bound that falls on a whole pixel must not flip between 6 and 7
+    estimates = [(2.5, -6.0), (2.4876, -5.9904), (2.5012, -6.0001), (2.53, -6.03), (2.47, -5.97)]
+    crops = {_common_crop([np.array([[1, 0, tx], [0, 1, ty]], np.float32)], (256, 256), "translation")
+             for tx, ty in estimates}
+    assert crops == {(0, 7, 253, 249)}
 
 
 def test_medoid_reference_and_euclidean(astronaut) -> None:

@@ -9,7 +9,9 @@ to the intersection of their overlapping areas. Here:
   64-pixel thumbnails, so the crop loses least on average; or ``"first"``, or an index) with
   OpenCV's ECC maximisation (:func:`cv2.findTransformECC`, motion ``"translation"`` or
   ``"euclidean"``), coarse to fine on an image pyramid (``levels``), and crops every image to the
-  largest axis-aligned rectangle inside the intersection of all warped images' valid areas.
+  largest axis-aligned rectangle inside the intersection of all warped images' valid areas (for a
+  translation: where every registered image's source lies at least 0.1 px inside it, so that the
+  crop does not depend on the estimates' last digits, which differ between OpenCV versions).
 * When it does not fit: ECC registers whole images by intensity, so it needs the scene to look the
   same from trial to trial apart from the camera's small moves (the paper's setting). Where the
   scene's appearance changes between trials (the simulated rig ``bags/insertion_40`` randomises
@@ -260,19 +262,37 @@ def _largest_rectangle(mask: np.ndarray) -> tuple[int, int, int, int]:
     return best
 
 
+#: How far inside an image (px) the source of every crop pixel must lie, for each *estimated* warp.
+#: ECC's translations are estimates, good to about 1/32 px on OpenCV 4.6 (Ubuntu 24.04's python3-opencv:
+#: its warpAffine, which ECC uses internally, snaps sub-pixel positions to a 1/32 px grid even on float
+#: images) and to about 0.003 px on OpenCV 5 (exact float interpolation). A crop bound computed from the
+#: raw estimate flips by a whole pixel whenever the true bound is a whole number (an image shifted by
+#: exactly 6 px comes out as 5.990 on one and 6.0001 on the other: ceil gives 6 or 7). The margin puts
+#: the decision well outside that noise on both (3x OpenCV 4.6's worst error seen, and small against the
+#: 0.5 px registration accuracy) and keeps pixels whose source may lie just outside the image out of the
+#: crop.
+_CROP_MARGIN_PX = 0.1
+
+
 def _common_crop(warps: Sequence[np.ndarray], shape: tuple[int, int], motion: str) -> tuple[int, int, int, int]:
-    """``(x, y, w, h)``: the largest rectangle inside every warped image's valid area."""
+    """``(x, y, w, h)``: the largest rectangle inside the reference and every warped image's valid area.
+
+    ``warps`` are the registered images' estimated warps (not the reference's identity, which is
+    exact: the reference covers the whole image).
+    """
     H, W = shape
     if motion == "translation":
-        tx = np.array([float(w[0, 2]) for w in warps])
-        ty = np.array([float(w[1, 2]) for w in warps])
-        # reference pixel x is valid for image i when 0 <= x + tx_i <= W - 1
-        x0 = int(np.ceil(max(0.0, float((-tx).max()))))
-        x1 = int(np.floor(min(W - 1.0, float((W - 1 - tx).min()))))
-        y0 = int(np.ceil(max(0.0, float((-ty).max()))))
-        y1 = int(np.floor(min(H - 1.0, float((H - 1 - ty).min()))))
+        m = _CROP_MARGIN_PX
+        tx = np.array([float(w[0, 2]) for w in warps], dtype=np.float64)
+        ty = np.array([float(w[1, 2]) for w in warps], dtype=np.float64)
+        # reference pixel x is valid for image i when m <= x + tx_i <= W - 1 - m (and for the reference
+        # when 0 <= x <= W - 1)
+        x0 = int(np.ceil(np.max(m - tx, initial=0.0)))
+        x1 = int(np.floor(np.min(W - 1 - m - tx, initial=W - 1.0)))
+        y0 = int(np.ceil(np.max(m - ty, initial=0.0)))
+        y1 = int(np.floor(np.min(H - 1 - m - ty, initial=H - 1.0)))
         return x0, y0, max(0, x1 - x0 + 1), max(0, y1 - y0 + 1)
-    mask = np.ones((H, W), dtype=bool)
+    mask = _valid_mask(_identity(), shape)  # the reference's own (eroded) area, as for every image
     for w in warps:
         mask &= _valid_mask(w, shape)
     # the largest rectangle on a coarse grid (a coarse cell counts only when all its pixels are valid)
@@ -553,7 +573,7 @@ def fit_alignment(images: Sequence[np.ndarray], *, motion: str = "translation", 
             results.append(ImageAlignment(i, True, _identity(), 1.0, ""))
         else:
             results.append(provisional._register(im, i))
-    crop = _common_crop([r.warp for r in results if r.ok], shape, motion)
+    crop = _common_crop([r.warp for r in results if r.ok and r.index != ref_i], shape, motion)
     if crop[2] < 1 or crop[3] < 1:
         raise DataError(where, "the registered images have no common area", "check the view's recordings")
     model = ViewAlignment(ref, crop, motion, reference_index=ref_i, levels=levels, iterations=iterations, eps=eps,
