@@ -22,9 +22,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from viewsel_ros.evaluate.active import evaluate_active  # noqa: E402
-
 from viewsel_ros.evaluate.cv import make_splits  # noqa: E402
-
 from viewsel_ros.evaluate.static import evaluate_static  # noqa: E402
 from viewsel_ros.learn.active import ActiveSelector  # noqa: E402
 

@@ -7,7 +7,7 @@ Prints
   1. the time per tree: 100-tree forests on one 10-fold training part (36 images) of every view;
   2. the full evaluation of the goal: 20 views x 40 trials, 10-fold CV (one repeat of 10 folds,
      i.e. every trial predicted once; 20 x 10 x 100 outer trees + 20 x 100 on all trials), measured
-     through ``evaluation.evaluate_static`` + ``evaluate_active`` with ``detector="forest"`` (what
+     through ``evaluate.static.evaluate_static`` + ``evaluate.active.evaluate_active`` with ``detector="forest"`` (what
      ``viewsel evaluate --detector forest`` runs: per-view CV, nested static and nested active
      selection) unless ``--views`` reduces it, then projected linearly to 20 views; the goal is
      < 10 min on this 2-core machine;
@@ -35,9 +35,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from viewsel_ros.evaluate.active import evaluate_active
-
 from viewsel_ros.evaluate.cv import cross_val_view_predictions, make_splits, view_scores
-
 from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.learn.forest import DiscriminativeForest
 
@@ -179,7 +177,7 @@ def main() -> None:
     acc = np.array([st["per_view"][v]["accuracy"] for v in vnames])
     trees = (nv * len(splits) + nv) * 100
     proj = dt * 20 / nv
-    print(f"\n2. full evaluation through evaluation.evaluate_static + evaluate_active: {nv} views x {m} trials, "
+    print(f"\n2. full evaluation through evaluate_static + evaluate_active: {nv} views x {m} trials, "
           f"10-fold CV (1 repeat of 10 folds), 100 trees: {trees} trees ({nv} x 10 folds + {nv} on all trials) in "
           f"{dt:.1f} s (per-view CV and nested static {t_static:.1f} s, nested active {dt - t_static:.1f} s); "
           f"{'measured' if nv == 20 else 'projected to 20 views'}: {proj:.0f} s = {proj / 60:.1f} min (goal < 10 min)")

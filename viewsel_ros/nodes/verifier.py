@@ -64,7 +64,7 @@ Faults: no pose server (1 s grace for discovery, then every view of that verific
 once), no answer within ``pose_timeout_s`` (the request is cancelled), an empty plan, no image
 within ``image_timeout_s`` (a stalled camera, only stale stamps, no publisher or a type/QoS
 mismatch: the reason says which), an undecodable image (the first fresh one decides) — each makes
-that view fail and the next-ranked view is tried (``verification.verify``); when no view gives an
+that view fail and the next-ranked view is tried (``viewsel_ros.runtime.verify.verify``); when no view gives an
 image the verdict is STALE with the reasons. A view is asked for at most once per verification,
 so a verification ends within about ``n_views × (pose_timeout_s + settle_s + image_timeout_s)``
 plus inference. Anything unexpected inside a verification gives a STALE verdict

@@ -194,7 +194,7 @@ class VerifierModel:
             ``(cells, seen, box)``: the (S, S) cell weights, the RGB pixels the detector saw (the
             image aligned and cut to the view's roi, as trained) and the ``(x, y, w, h)`` box of
             ``seen`` the cells cover (the backbone's centre square); draw it with
-            ``heatmap.overlay(seen, cells, box=box)``.
+            ``viewsel_ros.vision.overlay.overlay(seen, cells, box=box)``.
 
         Raises:
             BundleError: the model's detector is not the forest, or an unknown view.

@@ -53,7 +53,7 @@ OnChoice = Callable[[str, str], None]
 
 
 class RuntimeModel(Protocol):
-    """What :func:`verify` needs of a model (``bundle.VerifierModel`` provides it)."""
+    """What :func:`verify` needs of a model (:class:`viewsel_ros.runtime.model.VerifierModel` provides it)."""
 
     iov: str | None
     success_class: str
