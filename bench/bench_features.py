@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Throughput of the backbone and the feature extractor (prints figures, asserts nothing).
 
-Run::
+Run from the repository root::
 
-    cd /work/main && .venv/bin/python bench/bench_features.py [--images 160] [--threads 2]
+    .venv/bin/python bench/bench_features.py [--images 160] [--threads 2]
 
 Prints
 

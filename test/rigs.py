@@ -327,3 +327,156 @@ def wait_for_output(proc: subprocess.Popen, text: str, timeout_s: float = 30.0) 
     while text not in seen and time.monotonic() < deadline and proc.poll() is None:
         seen += proc.stdout.readline()
     return seen
+
+
+# ----------------------------------------------------------------------------- live accuracy bounds
+def nested_accuracy(bundle: Any, mode: str, max_views: int = 0) -> tuple[float, int]:
+    """The nested cross-validated accuracy that ``train`` measured for the configuration a verifier
+    runs (``mode`` ``static`` or ``active``, ``max_views`` views at most; 0 = the bundle's fallback
+    budget), read from the bundle manifest's training summary, and the number of trials it was
+    measured on: ``(accuracy, trials)``."""
+    training = bundle.training
+    budget = int(max_views) or int(bundle.selection.get("fallback_budget", 1))
+    if mode == "static":
+        assert budget == 1, "static selection with fallback views was not evaluated by train"
+        return float(training["cv"]["static"]["accuracy"]), int(training["trials"])
+    active = training.get("active")
+    assert active, "the bundle has no nested active figures (trained with active=False?)"
+    return float(active["fallback"][str(budget)]), int(training["trials"])
+
+
+def fewest_right(n: int, accuracy: float, trials: int, alpha: float = 1e-3) -> int:
+    """The lower bound on right verdicts among ``n`` independent live trials of a verifier whose
+    nested CV accuracy was ``accuracy`` on ``trials`` training trials: the largest ``k`` with
+    ``P(Binomial(n, p) < k) <= alpha``, so a verifier as good as its CV figure falls short of ``k``
+    at most once in 1/alpha runs.
+
+    ``p`` is the CV figure with half a trial added to each side, ``(accuracy * trials + 0.5) /
+    (trials + 1)`` (the Jeffreys-prior posterior mean): a CV that got all of 20 trials right does
+    not show an accuracy of exactly 1, which would demand every live verdict right."""
+    from scipy.stats import binom
+
+    p = (accuracy * trials + 0.5) / (trials + 1)
+    k = 0
+    while k < n and binom.cdf(k, n, p) <= alpha:  # cdf(k) = P(X < k + 1)
+        k += 1
+    return k
+
+
+def chance_passes(n: int, k: int, classes: int = 2) -> float:
+    """P(at least ``k`` of ``n`` right) for a verifier guessing uniformly among ``classes`` classes:
+    how often a bound ``k`` would be met by chance."""
+    from scipy.stats import binom
+
+    return float(binom.sf(k - 1, n, 1.0 / classes))
+
+
+# ----------------------------------------------------------------------------- clocks, stamps, sizes, types
+class SimClock(Node):
+    """A simulator's clock: sim time starts at ``start_s`` when the node is made and runs with the
+    steady clock, ticking at ``rate_hz``; ``rosgraph_msgs/msg/Clock`` is published on ``/clock`` only
+    while ``running`` (:meth:`start`; before it, a simulator whose /clock bridge is missing).
+    :attr:`last_ns` is the sim time of the last tick: what the simulator stamps its images with."""
+
+    def __init__(self, *, context: Context, start_s: float = 1000.0, rate_hz: float = 100.0,
+                 name: str = "fake_sim_clock") -> None:
+        from rosgraph_msgs.msg import Clock
+
+        super().__init__(name, context=context)
+        self._msg = Clock
+        self.start_ns = int(start_s * 1e9)
+        self.running = False
+        self._t0 = time.monotonic()
+        self.last_ns = self.start_ns
+        self.pub = self.create_publisher(Clock, "/clock", 10)
+        self.timer = self.create_timer(1.0 / rate_hz, self._tick)
+
+    def start(self) -> None:
+        self.running = True
+
+    def _tick(self) -> None:
+        self.last_ns = self.start_ns + int((time.monotonic() - self._t0) * 1e9)
+        if self.running:
+            self.pub.publish(self._msg(clock=to_stamp(self.last_ns)))
+
+
+class StampedRig(Node):
+    """A fixed rig whose cameras misbehave as told, for the freshness rules.
+
+    Each view publishes on its topic with the message type the views file gives it
+    (:meth:`viewsel_ros.contract.View.image_type`, ``image_type`` for views that say nothing), at
+    ``rate_hz``. Per view (change them at any time):
+
+    * ``stamps[view]``: ``f(now_ns) -> stamp_ns`` (default: the node's clock, i.e. fresh), e.g.
+      ``lambda now: 0`` (a camera that does not stamp) or ``lambda now: now + 5e9`` (a clock ahead);
+    * ``sizes[view]``: ``(width, height)`` of the published image (default: the scene's), resized
+      with ``cv2.resize`` (area when shrinking, linear when enlarging).
+
+    Attributes:
+        published: images published per view. types: the message type per view.
+    """
+
+    def __init__(self, views: ViewsConfig, scene: Scene, *, context: Context, rate_hz: float = 10.0,
+                 image_type: str = "raw", name: str = "fake_stamped_rig") -> None:
+        from viewsel_ros.contract import COMPRESSED_TYPE, IMAGE_TYPE
+
+        super().__init__(name, context=context)
+        self.views = views
+        self.scene = scene
+        self.stamps: dict[str, Callable[[int], int]] = {}
+        self.sizes: dict[str, tuple[int, int]] = {}
+        default = COMPRESSED_TYPE if image_type == "compressed" else IMAGE_TYPE
+        self.types = {v.name: v.image_type(default) for v in views.views}
+        self.published = {v.name: 0 for v in views.views}
+        self._cache: dict[str, tuple[Any, Any]] = {}
+        qos = camera_qos("best_effort")
+        self.pubs = {v.name: self.create_publisher(CompressedImage if self.types[v.name] == COMPRESSED_TYPE
+                                                   else Image, v.topic, qos) for v in views.views}
+        self.timer = self.create_timer(1.0 / rate_hz, self._tick)
+
+    def image(self, view: str) -> np.ndarray | None:
+        """The RGB image ``view`` publishes now (the scene's, at ``sizes[view]`` if set)."""
+        import cv2
+
+        _, rgb = self.scene.get(view)
+        size = self.sizes.get(view)
+        if rgb is None or size is None or (rgb.shape[1], rgb.shape[0]) == tuple(size):
+            return rgb
+        shrink = size[0] * size[1] < rgb.shape[0] * rgb.shape[1]
+        return cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+    def _message(self, view: str) -> Any:
+        from viewsel_ros.contract import COMPRESSED_TYPE
+
+        key = (self.scene.get(view)[0], self.sizes.get(view))
+        cached = self._cache.get(view)
+        if cached is None or cached[0] != key:
+            rgb = self.image(view)
+            if rgb is None:
+                return None
+            msg = (rgb_to_compressed(rgb, 0, "camera") if self.types[view] == COMPRESSED_TYPE
+                   else rgb_to_image(rgb, 0, "camera"))
+            cached = (key, msg)
+            self._cache[view] = cached
+        return cached[1]
+
+    def _tick(self) -> None:
+        now = now_ns(self)
+        for view, pub in self.pubs.items():
+            msg = self._message(view)
+            if msg is None:
+                continue
+            stamp = self.stamps.get(view)
+            msg.header.stamp = to_stamp(int(stamp(now)) if stamp is not None else now)
+            pub.publish(msg)
+            self.published[view] += 1
+
+
+def diagnostics_of(ex: Executive, name: str = "viewsel_verifier: verifier",
+                   where: Callable[[DiagnosticStatus], bool] = lambda s: True) -> DiagnosticStatus | None:
+    """The newest ``/diagnostics`` status named ``name`` that ``ex`` received and ``where`` accepts."""
+    for arr in reversed(list(ex.diagnostics)):
+        for s in arr.status:
+            if s.name == name and where(s):
+                return s
+    return None

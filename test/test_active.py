@@ -404,7 +404,13 @@ def test_evaluate_active_report_keys_and_consistency(context_run: dict) -> None:
     p = r["_predictions"]
     np.testing.assert_allclose(np.mean(p["active_pred"] == p["vp"].y_idx[None]), r["accuracy"])
     assert r["iov"] == V5[fit_active(context_run["X"], context_run["y"], folds=5, seed=0)[0].iov_]
-    assert r["mode"]["mode"] in ("static", "active", "active+fallback")
+    # the mode: the product's rule on these paired per-repeat figures (static from the static evaluation
+    # passed in; every fallback budget 2..5, as no budget cap was given)
+    fallback = {int(b): r["fallback_repeat_accuracies"][b] for b in r["fallback"] if int(b) >= 2}
+    want = select_mode(st["static"]["repeat_accuracies"], r["repeat_accuracies"], fallback)
+    assert r["mode"] == want
+    assert [(g["mode"], g["budget"]) for g in want["gains"]] == [("active", 1)] + [("active+fallback", b)
+                                                                                  for b in (2, 3, 4, 5)]
     rep = build_report({"svm": st}, trials=40, classes=["failure", "success"], views=V5,
                        protocol={"folds": 5, "repeats": 3, "seed": 0}, active={"svm": r})
     assert set(rep["active"]["svm"]) >= {"accuracy", "iov", "iov_chosen", "ocv_counts", "oracle_accuracy", "fallback"}

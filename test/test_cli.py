@@ -179,7 +179,10 @@ def test_bad_inputs_give_one_line_errors_and_write_nothing(rig, tmp_path, capsys
     # fewer trials per class than folds
     assert main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--folds", "20", *base]) == 2
     line = _err(capsys)
-    assert "20-fold" in line or "fewer" in line or "folds" in line, line
+    counts = {c: sum(s.label == c for s in rig["states"]) for c in ("failure", "success")}
+    assert line == (f"viewsel: error: labels: class 'failure' has {counts['failure']} trials, class 'success' has "
+                    f"{counts['success']} trials: fewer than the 20 folds (every fold must test every class) "
+                    f"(fix: use --folds {min(counts.values())} (the largest valid), or record more trials)"), line
     # a views file naming a topic the bag does not have
     cfg = yaml.safe_load(rig["views"].read_text())
     cfg["views"][0]["topic"] = "/not/recorded"
@@ -207,7 +210,8 @@ def test_single_class_recording_is_refused(tmp_path, capsys):
     code = main(["train", str(tmp_path / "bag"), "--views", str(tmp_path / "views.yaml"), "--out",
                  str(tmp_path / "m"), "--cache", str(tmp_path / "cache")])
     assert code == 2
-    assert "2 outcome classes" in _err(capsys) or "classes" in _err(capsys)
+    assert _err(capsys) == ("viewsel: error: labels: need at least 2 outcome classes to learn, found "
+                            "{'success': 6} (fix: record trials of every outcome (e.g. success and failure))")
     assert not (tmp_path / "m").exists()
 
 
@@ -241,15 +245,29 @@ def test_report_has_active_selection_and_mode(report, rig):
     assert act["oracle_accuracy"] >= max(v["accuracy"] for v in report["detectors"]["svm"]["per_view"].values())
     assert list(act["fallback"]) == [str(b) for b in range(1, len(rig["config"].names) + 1)]
     assert act["fallback"]["1"] == pytest.approx(act["accuracy"])
-    assert report["mode"]["chosen"] in ("static", "active", "active+fallback")
-    assert 1 <= report["mode"]["budget"] <= 3  # --max-views default
+    # the mode is the product's rule applied to the report's own paired per-repeat figures, with
+    # active+fallback budgets up to --max-views (default 3)
+    want = _mode_from_figures(report, max_views=3)
+    assert report["mode"] == {"chosen": want["mode"], "budget": want["budget"], "reason": want["reason"],
+                              "detector": "svm"}
+    assert act["mode"] == want
+    assert [(g["mode"], g["budget"]) for g in want["gains"]] == [("active", 1), ("active+fallback", 2),
+                                                                  ("active+fallback", 3)]
 
 
 def test_bundle_stores_the_mode_and_the_active_selector(bundle_dir, rig):
     bundle = Bundle.load(bundle_dir)
     sel = bundle.selection
     assert sel["iov"] in rig["config"].names and bundle.active
-    assert sel["mode"] in ("static", "active", "active+fallback")
+    # `train` with --folds 5 --repeats 2 (seed 0) evaluates on the same splits as this `evaluate` (warm cache)
+    out = rig["base"] / "report_train_protocol.json"
+    assert main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--report", str(out),
+                 "--folds", "5", "--repeats", "2", "--cache", str(rig["cache"])]) == 0
+    figures = json.loads(out.read_text())
+    assert figures["detectors"]["svm"]["static"] == bundle.training["cv"]["static"], "not the training's splits"
+    want = _mode_from_figures(figures, max_views=3)
+    assert (sel["mode"], sel["fallback_budget"], sel["mode_reason"]) == (want["mode"], want["budget"],
+                                                                        want["reason"])
     model = load_model(bundle)
     assert model.default_mode == ("static" if sel["mode"] == "static" else "active")
     _, images = DrawnRig(default_views(n_rings=1, per_ring=5, generic=True), seed=5).trial("failure")
@@ -263,5 +281,17 @@ def test_max_views_one_never_chooses_fallback(rig, tmp_path):
     out = tmp_path / "r.json"
     assert main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--report", str(out), "--folds", "5",
                  "--repeats", "2", "--cache", str(rig["cache"]), "--max-views", "1"]) == 0
-    mode = json.loads(out.read_text())["mode"]
-    assert mode["chosen"] in ("static", "active") and mode["budget"] == 1
+    figures = json.loads(out.read_text())
+    want = _mode_from_figures(figures, max_views=1)
+    assert [g["mode"] for g in want["gains"]] == ["active"], "no fallback candidate with one view at most"
+    assert figures["mode"] == {"chosen": want["mode"], "budget": 1, "reason": want["reason"], "detector": "svm"}
+
+
+def _mode_from_figures(report: dict, max_views: int) -> dict:
+    """`select_mode` (default margin and z, as `viewsel evaluate` uses) on the report's paired per-repeat
+    nested accuracies: static selection, active, and active+fallback for budgets 2..max_views."""
+    from viewsel_ros.learn.mode import select_mode
+
+    act = report["active"]["svm"]
+    fallback = {int(b): accs for b, accs in act["fallback_repeat_accuracies"].items() if 2 <= int(b) <= max_views}
+    return select_mode(report["detectors"]["svm"]["static"]["repeat_accuracies"], act["repeat_accuracies"], fallback)

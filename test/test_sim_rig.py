@@ -27,8 +27,9 @@ from std_msgs.msg import Header, String
 from std_srvs.srv import Trigger
 
 from viewsel_ros.contract import Pose
-from viewsel_ros.nodes.replay_rig import pose_distance
+from viewsel_ros.nodes.ros import pose_distance
 from viewsel_ros.nodes.ros import EVENT_QOS, LATCHED_QOS, camera_qos, image_to_rgb, stamp_ns
+from viewsel_ros.sim import geometry as geo
 from viewsel_ros.sim import scene as mr
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -51,7 +52,7 @@ def _needs_gl(gl) -> None:
 @pytest.fixture(scope="module")
 def reference():
     """Second scene instances (same seeds) rendering directly: ``reference(scene, seed)``."""
-    from viewsel_ros.sim.generate import make_scene
+    from viewsel_ros.sim.scenes import make_scene
 
     made: dict[tuple[str, int], Any] = {}
 
@@ -99,8 +100,8 @@ def mean_abs(a: np.ndarray, b: np.ndarray) -> float:
 
 # =========================================================================== the pose service
 # arbitrary poses, no stored view: a low one beside the leg, a high one behind the car's left side
-ANY_POSE = {"insertion": mr.look_at_pose((0.13, -0.21, 0.07), (0.0, 0.0, 0.02)),
-            "two_sided": mr.look_at_pose((-0.35, 0.9, 0.55), (0.0, 0.15, 0.2))}
+ANY_POSE = {"insertion": geo.look_at_pose((0.13, -0.21, 0.07), (0.0, 0.0, 0.02)),
+            "two_sided": geo.look_at_pose((-0.35, 0.9, 0.55), (0.0, 0.15, 0.2))}
 
 
 @pytest.mark.parametrize("scene", ["insertion", "two_sided"])
@@ -191,7 +192,7 @@ def test_unreachable_poses_get_empty_plans_and_the_camera_stays(ros):
         leg = mr.mujoco.mj_name2id(rig.scene.model, mr.mujoco.mjtObj.mjOBJ_GEOM, "leg")
         centre, axes = rig.scene.data.geom_xpos[leg].copy(), rig.scene.data.geom_xmat[leg].reshape(3, 3).copy()
     eye = centre + axes @ np.array([0.0, -0.026, 0.0])
-    near = mr.look_at_pose(eye, eye + axes @ np.array([0.0, -1.0, 0.0]))
+    near = geo.look_at_pose(eye, eye + axes @ np.array([0.0, -1.0, 0.0]))
     assert "within 0.01 m of leg" in rig.pose_problem(near)  # closer than the 1 cm clearance
     assert len(plan(peer, near).plan.poses) == 0
     assert rig.set_parameters(params(min_clearance_m=0.0))[0].successful
@@ -433,38 +434,49 @@ def test_config_file_names_every_parameter_with_its_default(ros):
 
 
 # =========================================================================== live, with the verifier
-LIVE_TRIALS = 3
+#: live trials scored against the bundle's own nested CV figure (~0.3 s each)
+LIVE_TRIALS = 60
+#: the live verifier's fallback budget (active+fallback, at most 3 views per verification)
+LIVE_MAX_VIEWS = 3
+TRAIN_TRIALS = 60
 
 
 @pytest.fixture(scope="module")
 def sim_bundle(tmp_path_factory, gl):
     """A bundle trained by `viewsel train` from a generated insertion bag (6 views: the close ring and the
-    generic view, 20 trials, seed 5; the rig's trials use another seed)."""
+    generic view, 60 trials, seed 5, 2 x 5-fold nested CV; the rig's trials use another seed)."""
     from viewsel_ros.bundle import Bundle
     from viewsel_ros.cli.main import main as cli_main
-    from viewsel_ros.sim.generate import generate, make_scene
+    from viewsel_ros.sim.generate import generate
+    from viewsel_ros.sim.scenes import make_scene
 
     base = tmp_path_factory.mktemp("sim_rig")
     with make_scene("insertion") as scene:
         views = [v for v in scene.views if v.ring == "close" or v.generic]
-    bag = generate("insertion", 20, base / "bag", seed=5, scene_options={"views": views})
+    bag = generate("insertion", TRAIN_TRIALS, base / "bag", seed=5, scene_options={"views": views})
     assert cli_main(["train", str(bag.bag), "--views", str(bag.views_file), "--out", str(base / "model"),
-                     "--folds", "3", "--repeats", "1", "--cache", str(base / "cache")]) == 0
+                     "--folds", "5", "--repeats", "2", "--cache", str(base / "cache")]) == 0
     assert [v.name for v in Bundle.load(base / "model").views.views] == [v.name for v in views]
     return base / "model"
 
 
 def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
+    from rigs import chance_passes, fewest_right, nested_accuracy
+
+    from viewsel_ros.bundle import Bundle
     from viewsel_ros.nodes.sim_rig import SimRigNode
     from viewsel_ros.nodes.verifier import VerifierNode
 
     with SharedHarness() as h:
-        # seed 2: trials 0-2 are failure, success, success (physics); active mode: IOV, then OCV
+        # seed 2: trials 0-2 are failure, success, success (physics); active mode: IOV, then OCV (then up to
+        # two fallback views); in a few trials clutter stands where a view's camera would be (e.g. sim_0018,
+        # the IOV view_02): the rig refuses that pose and the verifier goes on without it
+        iov = Bundle.load(sim_bundle).selection["iov"]
         rig = h.own(SimRigNode(context=h.context, parameter_overrides=[Parameter("seed", value=2)]))
         verifier = h.own(VerifierNode(context=h.context, parameter_overrides=[
             Parameter("model_dir", value=str(sim_bundle)), Parameter("camera_topic", value="camera/image"),
-            Parameter("mode", value="active"), Parameter("pose_timeout_s", value=3.0),
-            Parameter("image_timeout_s", value=1.0)]))
+            Parameter("mode", value="active"), Parameter("max_views", value=LIVE_MAX_VIEWS),
+            Parameter("pose_timeout_s", value=3.0), Parameter("image_timeout_s", value=1.0)]))
         ex = Executive(context=h.context)
         run = ex.create_client(Trigger, "run_trial")
         triggers: list[Header] = []
@@ -475,7 +487,7 @@ def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
         assert wait_until(run.service_is_ready, 10.0)
         rows = []
         for i in range(LIVE_TRIALS):
-            requests = rig.pose_requests
+            requests, refused = rig.pose_requests, rig.unreachable
             t0 = time.monotonic()
             resp = ex._call(run, Trigger.Request(), 10.0)
             fields = dict(re.findall(r"(\w+)=(\S+)", resp.message))
@@ -484,10 +496,16 @@ def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
             seconds = time.monotonic() - t0
             v = values(status)
             assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR), status.message
-            assert status.message in ("success", "failure") and v["rig"] == "moving" and v["mode"] == "active"
+            assert status.message in ("success", "failure") and v["rig"] == "moving", str(v)
             used = v["views_used"].split(",")
-            assert v["iov"] and v["ocv"] in used
-            assert rig.pose_requests >= requests + len(used) and rig.unreachable == 0, "the rig served every view"
+            faults = [f for f in v.get("faults", "").split("; ") if f]
+            blocked = [f.split(":", 1)[0] for f in faults if ": unreachable: " in f]
+            assert len(blocked) == len(faults) == rig.unreachable - refused, ("the only faults are the poses "
+                                                                              "the rig refused", str(v))
+            reached_iov = iov not in blocked  # without the IOV image the verifier ranks statically
+            assert (v["mode"], v["iov"]) == (("active", iov) if reached_iov else ("static", "")), str(v)
+            assert v["ocv"] == used[0] and 1 <= len(used) <= LIVE_MAX_VIEWS and not set(used) & set(blocked)
+            assert rig.pose_requests >= requests + len(used) + len(blocked), "the rig was asked for every view"
             trig = wait_until(lambda: next((t for t in triggers if t.frame_id == fields["trial"]), None), 2.0)
             assert trig is not None, "the rig's trigger reaches other nodes too"
             assert all(int(v[f"stamp_{u}"]) > stamp_ns(trig.stamp) for u in used), "images of this trial"
@@ -497,6 +515,18 @@ def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
     right = sum(truth == verdict for _, truth, verdict, *_ in rows)
     print("\nlive run: " + "; ".join(f"{t} truth={a} verdict={b} iov={c or '-'} ocv={d} {s:.2f} s"
                                       for t, a, b, c, d, s in rows) + f"; {right}/{len(rows)} right")
+    # How many must be right: `train`'s nested CV accuracy p of this very configuration (active, fallback
+    # budget LIVE_MAX_VIEWS), read from the bundle's manifest, is what a live trial of the same scene gets
+    # right with probability p (the live trials are new draws of the same generator: other seed, same
+    # balancing). So the number right of n independent live trials is ~ Binomial(n, p), and fewest_right
+    # requires the largest k with P(Binomial(n, p) < k) <= 1e-3 (p with half a trial added to each side,
+    # see rigs.fewest_right). With this fixture p = 0.867 of 60 trials -> p' = 0.861 and n = 60 give
+    # k = 42 (70 %), where a coin flip would get 30 +- 3.9.
+    p, trials = nested_accuracy(Bundle.load(sim_bundle), "active", LIVE_MAX_VIEWS)
+    need = fewest_right(len(rows), p, trials)
+    assert chance_passes(len(rows), need) < 0.01, f"nested accuracy {p:.3f}: a bound of {need} means nothing"
+    assert right >= need, (f"{right}/{len(rows)} live verdicts right; nested CV {p:.3f} on {trials} trials "
+                           f"makes fewer than {need} a 1e-3 event")
 
 
 # =========================================================================== the process
