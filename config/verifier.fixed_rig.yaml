@@ -5,8 +5,11 @@
 /**:
   ros__parameters:
     camera_topic: ""          # fixed rig
-    image_type: raw           # or compressed (then the bundle's topics must carry CompressedImage)
+    image_type: raw           # views that do not say; `compressed: true` in the views file or a
+                              # <base>/compressed topic makes that view's camera CompressedImage
     image_timeout_s: 1.0      # cameras at >= 10 Hz: one second without a fresh image is a fault
+    stamp_source: header      # receipt for cameras that stamp 0 or with a clock of their own
+    max_image_age_s: 1.0      # older images do not count (0 = no limit)
     min_confidence: 0.0
     max_views: 0              # the bundle's budget
     camera_reliability: best_effort

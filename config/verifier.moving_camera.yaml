@@ -5,11 +5,13 @@
 /**:
   ros__parameters:
     camera_topic: camera/image_raw
-    image_type: raw           # or compressed (camera_topic must then carry CompressedImage, e.g. .../compressed)
+    image_type: raw           # or compressed; a camera_topic named <base>/compressed is CompressedImage anyway
     pose_service: request_pose
     pose_timeout_s: 10.0      # the longest motion between two views, with margin
     settle_s: 0.2             # let the arm stop shaking before an image counts
     image_timeout_s: 2.0
+    stamp_source: header      # receipt for a camera that stamps 0 or with its own clock (settle_s covers latency)
+    max_image_age_s: 1.0      # older images do not count (0 = no limit)
     min_confidence: 0.0
     max_views: 0
     camera_reliability: best_effort

@@ -41,6 +41,16 @@ def test_ament_index_finds_package_and_executables(colcon_install, monkeypatch):
         assert path.is_file() and os.access(path, os.X_OK), f"{path} missing: ros2 run would not find {exe}"
 
 
+def test_launch_files_are_installed(colcon_install):
+    """`ros2 launch viewsel_ros <file>` finds share/viewsel_ros/launch/<file>: every launch file, as is."""
+    installed = colcon_install / "viewsel_ros" / "share" / "viewsel_ros" / "launch"
+    sources = sorted((REPO / "launch").glob("*.launch.py"))
+    assert {p.name for p in sources} >= {"verifier.launch.py", "sim_demo.launch.py"}
+    assert sorted(p.name for p in installed.glob("*.launch.py")) == [p.name for p in sources]
+    for src in sources:
+        assert (installed / src.name).read_bytes() == src.read_bytes(), f"{src.name} installed differs"
+
+
 def test_installed_executable_runs_from_install_space(colcon_install, tmp_path):
     site = next((colcon_install / "viewsel_ros" / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(colcon_install / "viewsel_ros"))

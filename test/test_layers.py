@@ -26,7 +26,8 @@ LAYERS: list[tuple[str, ...]] = [
     ("evaluate",),        # the CV protocol over learn
     ("bundle", "viz"),
     ("training",),        # bags -> features -> evaluation -> bundle
-    ("nodes",),
+    ("nodes",),           # the ROS shell: one node class per file
+    ("executive",),       # the optional py_trees client of the verifier (uses nodes/ros.py)
     ("cli",),             # the `viewsel` command, its summaries and the demo
 ]
 RANK = {name: i for i, names in enumerate(LAYERS) for name in names}

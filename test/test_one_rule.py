@@ -6,7 +6,8 @@ scene, then runs held-out trials through (a) the verifier's own coroutine
 (:func:`viewsel_ros.runtime.verify.verify`, what the node awaits, with stored images as its
 cameras) and (b) the evaluation's scored path (:func:`viewsel_ros.evaluate.active.fallback_outcomes`,
 what the nested CV scores per outer fold), fed the same features, and requires the same views in
-the same order, the same stopping point and the same verdict for every trial.
+the same order, the same stopping point and the same verdict for every trial — without and with the
+success gate of a bounded miss rate (then also the same uncertain trials and their answers).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from viewsel_ros.learn.smo import platt
 from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.runtime.linear import decisions_to_index
 from viewsel_ros.runtime.model import VerifierModel
-from viewsel_ros.runtime.verify import verify
+from viewsel_ros.runtime.fallback import fallback_predict
+from viewsel_ros.runtime.verify import ERROR, OK, WARN, verify
 from viewsel_ros.sim.drawn.two_sided import write_two_sided_bag
 
 
@@ -79,8 +81,10 @@ def test_live_verification_makes_the_decisions_the_evaluation_scored(trained) ->
             async def acquire(view: str, images=trial.images) -> np.ndarray:
                 return images[view]
 
+            # the novelty gate (which by construction distrusts ~1/(n+1) of normal images) is not part of
+            # the fallback rule the evaluation scores: it is off here and tested in test_novelty.py
             live = asyncio.run(verify(model, acquire, trial=trial.trial_id, mode="active", max_views=budget,
-                                      fallback_threshold=selector.thresholds_[budget - 1]))
+                                      fallback_threshold=selector.thresholds_[budget - 1], check_novelty=False))
             k = int(scored.n_used[0, t])
             want_views = [model.views[i] for i in scored.views[0][t, :k]]
             assert live.views_used == want_views, (budget, trial.trial_id)
@@ -90,6 +94,59 @@ def test_live_verification_makes_the_decisions_the_evaluation_scored(trained) ->
             used_counts.add(k)
         if budget > 1:
             assert len(used_counts) > 1, f"budget {budget}: every trial stopped after {used_counts} views"
+
+
+def test_live_verification_with_the_success_gate_makes_the_decisions_the_evaluation_scored(trained) -> None:
+    """The same with a success threshold λ (the miss-rate gate): the same views, the same stop, the
+    same uncertain trials, and the verdict each ``on_uncertain`` gives them."""
+    model, trials = trained
+    n = len(model.views)
+    selector = ActiveSelector.from_arrays(model.bundle.active)
+    x_iov, proba, pred = evaluation_inputs(model, trials)
+    classes = [str(c) for c in model.bundle.classes]
+    s = classes.index(model.success_class)
+    rank = selector.rank(x_iov)
+    rows = np.arange(len(trials))
+    first_pred = pred[rows, rank[:, 0]]
+    first_conf = proba[rows, rank[:, 0], first_pred]
+    threshold = float(np.median(first_conf))
+    # λ inside the spread of the successes' first confidences that reach the fallback threshold:
+    # some pass the gate, the others fall back (or end uncertain) where they would have stopped
+    lam = float(np.median(first_conf[(first_pred == s) & (first_conf >= threshold)]))
+    exercised = {"uncertain": 0, "more views": 0}
+    for budget in (1, 2, n):
+        thr = threshold if budget > 1 else 0.0
+        selector.thresholds_[budget - 1] = thr
+        scored = fallback_outcomes(selector, x_iov, proba, pred, [budget], success=s, success_thresholds={budget: lam})
+        plain = fallback_outcomes(selector, x_iov, proba, pred, [budget])
+        fused = fallback_predict(scored.rank, proba, thr, budget, preds_per_view=pred, fusion=selector.fusion,
+                                 success=s, success_threshold=lam)
+        for t, trial in enumerate(trials):
+            async def acquire(view: str, images=trial.images) -> np.ndarray:
+                return images[view]
+
+            k = int(scored.n_used[0, t])
+            for how in ("abstain", "failure"):
+                live = asyncio.run(verify(model, acquire, trial=trial.trial_id, mode="active", max_views=budget,
+                                          fallback_threshold=thr, success_threshold=lam, on_uncertain=how,
+                                          check_novelty=False))  # the novelty gate: test_novelty.py
+                assert live.views_used == [model.views[i] for i in scored.views[0][t, :k]], (budget, t)
+                assert live.ranking == [model.views[i] for i in scored.rank[t]]
+                np.testing.assert_allclose([live.probabilities[c] for c in classes], fused.proba[t], atol=1e-9)
+                if scored.uncertain[0, t]:
+                    assert live.decided_by == "on_uncertain", (budget, t)
+                    if how == "abstain":
+                        assert live.level == WARN and live.outcome == classes[s]
+                    else:
+                        other = max((c for c in range(len(classes)) if c != s), key=lambda c: fused.proba[t, c])
+                        assert live.level == ERROR and live.outcome == classes[other]
+                else:
+                    assert live.decided_by != "on_uncertain"
+                    assert live.outcome == classes[int(scored.pred[0, t])], (budget, t)
+                    assert live.level == (OK if int(scored.pred[0, t]) == s else ERROR)
+        exercised["uncertain"] += int(scored.uncertain.sum())
+        exercised["more views"] += int((scored.n_used > plain.n_used).sum())
+    assert exercised["uncertain"] and exercised["more views"], f"the gate changed nothing: {exercised}"
 
 
 def test_verifier_model_wants_a_loaded_bundle(trained, tmp_path: Path) -> None:

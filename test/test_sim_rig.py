@@ -500,11 +500,18 @@ def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
             used = v["views_used"].split(",")
             faults = [f for f in v.get("faults", "").split("; ") if f]
             blocked = [f.split(":", 1)[0] for f in faults if ": unreachable: " in f]
-            assert len(blocked) == len(faults) == rig.unreachable - refused, ("the only faults are the poses "
-                                                                              "the rig refused", str(v))
-            reached_iov = iov not in blocked  # without the IOV image the verifier ranks statically
+            # the novelty check distrusts ~1/(n+1) of normal images by construction (test_novelty.py): a view
+            # whose image was unfamiliar is skipped like one that gave none
+            unfamiliar = [f.split(":", 1)[0] for f in faults if ": unfamiliar image: " in f]
+            assert len(blocked) + len(unfamiliar) == len(faults) and len(blocked) == rig.unreachable - refused, (
+                "the only faults are the poses the rig refused (and unfamiliar images)", str(v))
+            # every unfamiliar image is named in `unfamiliar`, the IOV's too (a warning, not a fault: it was had)
+            distrusted = [u for u in v.get("unfamiliar", "").split(",") if u]
+            assert set(unfamiliar) <= set(distrusted), str(v)
+            reached_iov = iov not in blocked + distrusted  # without the IOV image the verifier ranks statically
             assert (v["mode"], v["iov"]) == (("active", iov) if reached_iov else ("static", "")), str(v)
-            assert v["ocv"] == used[0] and 1 <= len(used) <= LIVE_MAX_VIEWS and not set(used) & set(blocked)
+            assert v["ocv"] == used[0] and 1 <= len(used) <= LIVE_MAX_VIEWS
+            assert not set(used) & set(blocked + unfamiliar)
             assert rig.pose_requests >= requests + len(used) + len(blocked), "the rig was asked for every view"
             trig = wait_until(lambda: next((t for t in triggers if t.frame_id == fields["trial"]), None), 2.0)
             assert trig is not None, "the rig's trigger reaches other nodes too"

@@ -37,8 +37,9 @@ from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, ma
 REPO = Path(__file__).resolve().parents[1]
 TRIALS = 24
 VIEWS = default_views(n_rings=1, per_ring=4, generic=True)  # 5 views
+# a verify answer ends with the trial its verdict is of (`` trial=<id>``); Verdict.message does not
 MSG = re.compile(r"^(?P<outcome>success|failure) iov=(?P<iov>-|view_\d\d) ocv=(?P<ocv>view_\d\d) "
-                 r"confidence=(?P<c>[01]\.\d{3})$")
+                 r"confidence=(?P<c>[01]\.\d{3})(?: trial=(?P<trial>\S+))?$")
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -184,6 +185,7 @@ def test_verify_service_success_flag_and_message_format(bundles, scenes):
         m = MSG.match(r.message)
         assert r.success is True and m, r.message
         assert m["outcome"] == "success" and m["iov"] == "-" and m["ocv"] == ranking[0]
+        assert m["trial"] == "verify_0001"  # no task_done before it: a verification of its own
         published = ex.wait_verdict("verify_0001")  # the service's verification is published too
         assert f"confidence={float(values(published)['confidence']):.3f}" in r.message
         cam.scene.show(scenes["failure"])
@@ -334,14 +336,17 @@ def test_moving_camera_faults_give_stale_in_bounded_time(bundles, scenes, fault,
 
 # ----------------------------------------------------------------------------- busy, parameters
 def test_busy_triggers_queue_one_and_reject_the_rest(bundles, scenes):
-    with world(bundles["static"], scenes["success"], rig="moving", rig_kw={"motion_s": 0.6}) as (_, _c, ex, _h):
+    # pair_window_s 0: the verify call below is a trigger of its own (not answered with b3's verdict)
+    with world(bundles["static"], scenes["success"], rig="moving", rig_kw={"motion_s": 0.6},
+               params={"pair_window_s": 0.0}) as (_, _c, ex, _h):
         for trial in ("b1", "b2", "b3"):
             ex.trigger(trial)
         rejected = ex.wait_verdict("b3", 2.0)
         assert rejected.level == DiagnosticStatus.STALE
         assert rejected.message == "rejected: busy with trial b1 (trial b2 is queued)"
         r = ex.call_verify(5.0)
-        assert r.success is False and r.message == "stale: rejected: busy with trial b1 (trial b2 is queued)"
+        assert r.success is False
+        assert r.message == "stale: rejected: busy with trial b1 (trial b2 is queued) trial=verify_0001"
         first, second = ex.wait_verdict("b1"), ex.wait_verdict("b2")
         assert first.level == second.level == DiagnosticStatus.OK
         assert "queued_ms" not in values(first) and float(values(second)["queued_ms"]) > 300  # b1's motion
@@ -360,7 +365,7 @@ def test_runtime_parameters_are_validated_and_take_effect(bundles, scenes):
                                     ("max_views", 9, "max_views: must be an integer in [0, 5]"),
                                     ("pose_timeout_s", 0.0, "pose_timeout_s: must be a number > 0"),
                                     ("settle_s", "soon", "settle_s: must be a number >= 0"),
-                                    ("model_dir", "/elsewhere", "read-only")]:
+                                    ("model_dir", "/elsewhere", "model_dir: cannot change while active")]:
             result = ex.set_parameter(name, value)
             assert result.successful is False and needle in result.reason, (name, result.reason)
         assert verifier.get_parameter("min_confidence").value == 0.0
@@ -373,7 +378,7 @@ def test_runtime_parameters_are_validated_and_take_effect(bundles, scenes):
         assert re.fullmatch(r"confidence 0\.\d{3} < min_confidence 1\.000 after 2 view\(s\)", status.message)
         r = ex.call_verify()
         assert r.success is False
-        assert re.fullmatch(r"abstain: iov=- ocv=view_\d\d confidence=0\.\d{3} \(confidence .*\)", r.message)
+        assert re.fullmatch(r"abstain: iov=- ocv=view_\d\d confidence=0\.\d{3} \(confidence .*\) trial=\S+", r.message)
 
 
 @pytest.mark.parametrize("params, needle", [

@@ -117,7 +117,8 @@ def _diagnostics(ex: Executive, trial: str, timeout: float = 3.0) -> DiagnosticS
 # ----------------------------------------------------------------------------- heat map
 def test_heatmap_of_the_ocv_image_follows_each_verdict(forest):
     images, ranking = forest["images"], forest["ranking"]
-    with world(forest["bundle"], images) as (verifier, ex, viewer):
+    # pair_window_s 0: the verify call below runs a verification of its own (not h1's verdict again)
+    with world(forest["bundle"], images, params={"pair_window_s": 0.0}) as (verifier, ex, viewer):
         assert verifier.get_parameter("publish_heatmap").value is True  # the default
         ex.trigger("h1")
         status = ex.wait_verdict("h1")

@@ -11,7 +11,10 @@ A bundle is a directory with two files:
   detector (``detector/<view>/...``: the SVM's scaler, weights and calibration, or the
   discriminative forest's node arrays), the active selector (``active/...``) and, for a model
   trained on aligned images, each view's alignment (``align/<view>/...``: reference, crop, ECC
-  settings; :class:`viewsel_ros.vision.alignment.ViewAlignment`).
+  settings; :class:`viewsel_ros.vision.alignment.ViewAlignment`) and, for a model with a novelty
+  check, each view's novelty scorer (``novelty/<view>/...``: reference features, layout directions,
+  threshold; :class:`viewsel_ros.runtime.novelty.NoveltyScorer`), summarised in the manifest's
+  ``novelty`` entry (bundles without it are valid and skip the check).
 
 Loading validates every field and refuses a bundle whose schema version, backbone checksum,
 weights checksum or array shapes do not match, naming the field and the fix. Classifying from a
@@ -68,6 +71,7 @@ class Bundle:
         alignments: {view name: ``ViewAlignment.to_arrays()``} for views whose images are aligned
             before features (empty: no alignment).
         extra_arrays: further named arrays, saved as they are.
+        novelty: {view name: ``NoveltyScorer.to_arrays()``} of every view (empty: no novelty check).
     """
 
     views: ViewsConfig
@@ -82,6 +86,7 @@ class Bundle:
     alignments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     extra_arrays: dict[str, np.ndarray] = field(default_factory=dict)
     created: str = ""
+    novelty: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     @property
     def success_class(self) -> str:
@@ -101,6 +106,7 @@ class Bundle:
             "selection": _plain(self.selection),
             "training": _plain(self.training),
             "weights": {"file": WEIGHTS, "sha256": weights_sha256},
+            **({"novelty": novelty_manifest(self.novelty)} if self.novelty else {}),
         }
 
     def save(self, directory: str | Path, *, overwrite: bool = False) -> Path:
@@ -129,6 +135,9 @@ class Bundle:
                     arrays[f"align/{view}/{key}"] = np.asarray(value)
             for key, value in self.extra_arrays.items():
                 arrays[f"extra/{key}"] = np.asarray(value)
+            for view, arrs in self.novelty.items():
+                for key, value in arrs.items():
+                    arrays[f"novelty/{view}/{key}"] = np.asarray(value)
             for key, value in arrays.items():
                 if value.dtype == object:
                     raise BundleError(key, "is an object array, which cannot be stored without pickle",
@@ -226,6 +235,7 @@ class Bundle:
             raise BundleError(str(wpath), f"cannot be read without pickle ({exc})", "retrain with `viewsel train`") from None
         detectors: dict[str, dict[str, np.ndarray]] = {}
         alignments: dict[str, dict[str, np.ndarray]] = {}
+        novelty: dict[str, dict[str, np.ndarray]] = {}
         active: dict[str, np.ndarray] = {}
         extra: dict[str, np.ndarray] = {}
         for key, value in arrays.items():
@@ -235,6 +245,9 @@ class Bundle:
                 (detectors if head == "detector" else alignments).setdefault(view, {})[name] = value
             elif head == "active":
                 active[rest] = value
+            elif head == "novelty":
+                view, _, name = rest.partition("/")
+                novelty.setdefault(view, {})[name] = value
             elif head == "extra":
                 extra[rest] = value
         from viewsel_ros.runtime.forest import check_forest_arrays
@@ -263,6 +276,7 @@ class Bundle:
                 raise BundleError(f"{wpath}: align/{view}", f"{view!r} is not a view of the model",
                                   "retrain with `viewsel train`")
             ViewAlignment.from_arrays(arrs, where=f"{wpath}: align/{view}")
+        check_novelty(m.get("novelty"), novelty, views.names, feature_dims(spec), where, str(wpath))
         iov = selection.get("iov")
         if selection["mode"] != "static" and not active:
             raise BundleError(f"{where}: selection.mode", f"is {selection['mode']!r} but {WEIGHTS} holds no active "
@@ -279,10 +293,18 @@ class Bundle:
             if iov != views.names[int(active["iov"])]:
                 raise BundleError(f"{where}: selection.iov", f"{iov!r} differs from the stored selector's IOV "
                                   f"{views.names[int(active['iov'])]!r}", "retrain with `viewsel train`")
+        if selection.get("risk") is not None:
+            check_risk_selection(selection["risk"], views.names, classes, views.success_class, bool(active),
+                                 f"{where}: selection.risk")
+        if selection.get("verdict_calibration") is not None:  # older bundles have none: raw confidences
+            from viewsel_ros.runtime.verdict_calibration import VerdictCalibration
+
+            VerdictCalibration.from_manifest(selection["verdict_calibration"], len(views.names),
+                                             f"{where}: selection.verdict_calibration")
         return cls(views=views, classes=tuple(classes), backbone=dict(backbone), feature_kind=kind,
                    detector=dict(detector), detectors=detectors, selection=dict(selection),
                    training=dict(m.get("training") or {}), active=active, alignments=alignments, extra_arrays=extra,
-                   created=str(m.get("created", "")))
+                   created=str(m.get("created", "")), novelty=novelty)
 
 
 def _plain(obj: Any) -> Any:
@@ -299,6 +321,139 @@ def _plain(obj: Any) -> Any:
 
 
 DETECTOR_TYPES = ("svm", "forest")
+
+
+def novelty_manifest(novelty: Mapping[str, Mapping[str, np.ndarray]]) -> dict[str, Any]:
+    """The manifest's ``novelty`` entry: the feature kind the scorers read, the quantile, and per
+    view the threshold and the number of training trials (the arrays are in ``novelty/<view>/``)."""
+    from viewsel_ros.runtime.novelty import NOVELTY_FORMAT, NOVELTY_KIND
+
+    quantiles = {float(np.asarray(a["quantile"])) for a in novelty.values()}
+    return {"format": NOVELTY_FORMAT, "features": NOVELTY_KIND,
+            "quantile": quantiles.pop() if len(quantiles) == 1 else sorted(quantiles),
+            "score": "max(global, layout) nearest-neighbour distance in units of the median out-of-fold distance",
+            "views": {v: {"threshold": round(float(np.asarray(a["threshold"])), 6),
+                          "trials": int(np.asarray(a["oof_scores"]).shape[0])} for v, a in novelty.items()}}
+
+
+def check_novelty(entry: Any, arrays: Mapping[str, Mapping[str, np.ndarray]], views: list[str],
+                  dims: Mapping[str, int], where: str, wpath: str) -> None:
+    """Validate the novelty scorers of a bundle: the manifest's ``novelty`` entry and the
+    ``novelty/<view>/`` arrays go together (both or neither), name exactly the bundle's views, and
+    every scorer's arrays are usable (:func:`viewsel_ros.runtime.novelty.check_novelty_arrays`) with
+    thresholds equal to the manifest's.
+
+    Raises:
+        BundleError: naming the field or array and the fix.
+    """
+    from viewsel_ros.runtime.novelty import NOVELTY_FORMAT, NOVELTY_KIND, check_novelty_arrays
+
+    fix = "retrain with `viewsel train`"
+    if entry is None and not arrays:
+        return  # a bundle without novelty scorers: valid, the verifier skips the check
+    if entry is None:
+        raise BundleError(f"{where}: novelty", f"is missing but {WEIGHTS} holds novelty arrays for "
+                          f"{sorted(arrays)}", fix)
+    if not isinstance(entry, Mapping) or entry.get("format") != NOVELTY_FORMAT \
+            or entry.get("features") != NOVELTY_KIND or not isinstance(entry.get("views"), Mapping):
+        raise BundleError(f"{where}: novelty", f"must give format {NOVELTY_FORMAT!r}, features {NOVELTY_KIND!r} "
+                          "and views", fix)
+    listed = list(entry["views"])
+    if sorted(listed) != sorted(views) or sorted(arrays) != sorted(views):
+        raise BundleError(f"{where}: novelty.views", f"lists {sorted(listed)} and {WEIGHTS} holds "
+                          f"{sorted(arrays)}; both must be every view of the model {views}", fix)
+    for v in views:
+        check_novelty_arrays(arrays[v], dims[NOVELTY_KIND], f"{wpath}: novelty/{v}")
+        info = entry["views"][v]
+        thr = info.get("threshold") if isinstance(info, Mapping) else None
+        stored = float(np.asarray(arrays[v]["threshold"]))
+        if (isinstance(thr, bool) or not isinstance(thr, (int, float))
+                or abs(float(thr) - stored) > 1e-5 * max(1.0, stored)):
+            raise BundleError(f"{where}: novelty.views.{v}.threshold", f"is {thr!r}, the stored scorer's is "
+                              f"{stored:.6g}", fix)
+#: the rankings a stored success threshold applies to (the verifier's active or static path)
+RISK_RANKINGS = ("active", "static")
+
+
+def check_risk_selection(risk: Any, views: list[str], classes: list[str], success_class: str, has_active: bool,
+                         where: str = "selection.risk") -> None:
+    """Validate a manifest's ``selection.risk`` (written by ``viewsel train --max-miss-rate``).
+
+    ``max_miss_rate``, ``delta`` in (0, 1); ``max_error`` null or in (0, 1]; ``success_class`` the
+    bundle's; ``certified`` bool; ``ranking`` ``active``|``static`` and ``budget`` 1..n (the
+    bundle's own path); ``n_fail``, ``failures_needed`` integers >= 0; ``lambda`` and every entry
+    of ``levels`` ({miss rate: ...}) map a ranking to {budget: success threshold in [0, 1]}
+    (``active`` only with an active selector); ``levels`` holds the user's miss rate with the
+    thresholds of ``lambda``; a certified bundle has a threshold for its own ranking and budget.
+
+    Raises:
+        BundleError: naming the field.
+    """
+    fix = "retrain with `viewsel train --max-miss-rate A`"
+
+    def bad(field: str, problem: str) -> BundleError:
+        return BundleError(f"{where}.{field}" if field else where, problem, fix)
+
+    def unit(v: Any, low_open: bool = True, high_open: bool = True) -> bool:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(float(v)):
+            return False
+        return (0 < v if low_open else 0 <= v) and (v < 1 if high_open else v <= 1)
+
+    if not isinstance(risk, Mapping):
+        raise bad("", f"must be a mapping, got {risk!r}")
+    for key in ("max_miss_rate", "delta"):
+        if not unit(risk.get(key)):
+            raise bad(key, f"must be a number in (0, 1), got {risk.get(key)!r}")
+    if risk.get("max_error") is not None and not unit(risk["max_error"], high_open=False):
+        raise bad("max_error", f"must be null or a number in (0, 1], got {risk['max_error']!r}")
+    if risk.get("success_class") != success_class or success_class not in classes:
+        raise bad("success_class", f"is {risk.get('success_class')!r}, the bundle's success class is "
+                  f"{success_class!r} (classes {list(classes)})")
+    if not isinstance(risk.get("certified"), bool):
+        raise bad("certified", f"must be true or false, got {risk.get('certified')!r}")
+    n = len(views)
+    if risk.get("ranking") not in RISK_RANKINGS:
+        raise bad("ranking", f"must be one of {RISK_RANKINGS}, got {risk.get('ranking')!r}")
+    b = risk.get("budget")
+    if isinstance(b, bool) or not isinstance(b, int) or not 1 <= b <= n:
+        raise bad("budget", f"must be an integer in 1..{n}, got {b!r}")
+    for key in ("n_fail", "failures_needed"):
+        v = risk.get(key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise bad(key, f"must be an integer >= 0, got {v!r}")
+
+    def table(field: str, t: Any) -> None:
+        if not isinstance(t, Mapping):
+            raise bad(field, f"must map rankings to {{budget: threshold}}, got {t!r}")
+        for r, per in t.items():
+            if r not in RISK_RANKINGS or (r == "active" and not has_active):
+                raise bad(f"{field}.{r}", f"is not a ranking this bundle has (it has "
+                          f"{list(RISK_RANKINGS) if has_active else ['static']})")
+            if not isinstance(per, Mapping):
+                raise bad(f"{field}.{r}", f"must map budgets to thresholds, got {per!r}")
+            for bud, lam in per.items():
+                if not (str(bud).isdigit() and 1 <= int(bud) <= n):
+                    raise bad(f"{field}.{r}", f"budget {bud!r} is not in 1..{n}")
+                if not unit(lam, low_open=False, high_open=False):
+                    raise bad(f"{field}.{r}.{bud}", f"must be a threshold in [0, 1], got {lam!r}")
+
+    table("lambda", risk.get("lambda"))
+    levels = risk.get("levels")
+    if not isinstance(levels, Mapping):
+        raise bad("levels", f"must map miss rates to thresholds, got {levels!r}")
+    for a, t in levels.items():
+        try:
+            ok = unit(float(a))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise bad("levels", f"miss rate {a!r} is not a number in (0, 1)")
+        table(f"levels.{a}", t)
+    own = f"{float(risk['max_miss_rate']):g}"
+    if _plain(levels.get(own)) != _plain(risk["lambda"]):
+        raise bad("levels", f"must hold the thresholds of lambda under the bundle's miss rate {own}")
+    if risk["certified"] and str(b) not in (risk["lambda"].get(risk["ranking"]) or {}):
+        raise bad("lambda", f"is certified but holds no threshold for its {risk['ranking']} ranking at budget {b}")
 
 
 def load_model(bundle: Bundle | str | Path, threads: int = 2) -> VerifierModel:

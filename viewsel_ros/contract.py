@@ -74,12 +74,26 @@ class Pose:
                 "orientation": [float(v) for v in self.orientation]}
 
 
+def topic_image_type(topic: str, compressed: bool | None = None, default: str = IMAGE_TYPE) -> str:
+    """The message type a live camera topic carries: ``compressed`` true → CompressedImage, false →
+    Image; not said (None) → CompressedImage for a topic named the image_transport way
+    (``<base>/compressed``), else ``default`` (the verifier's ``image_type`` parameter)."""
+    if compressed is not None:
+        return COMPRESSED_TYPE if compressed else IMAGE_TYPE
+    if topic.rstrip("/").endswith("/compressed"):
+        return COMPRESSED_TYPE
+    return default
+
+
 @dataclass(frozen=True)
 class View:
-    """One viewpoint: its name, the topic its images arrive on, and optionally pose, roi, generic.
+    """One viewpoint: its name, the topic its images arrive on, and optionally pose, roi, generic,
+    compressed.
 
     ``roi`` is a pixel crop ``(x, y, w, h)`` applied before the CNN; ``generic`` marks the
-    far, whole-scene baseline view of the paper.
+    far, whole-scene baseline view of the paper; ``compressed`` says which message type the live
+    camera publishes (true: CompressedImage, false: Image, None: not said, see
+    :func:`topic_image_type`). Bags are read by the type they hold, whatever it says.
     """
 
     name: str
@@ -87,6 +101,11 @@ class View:
     pose: Pose | None = None
     generic: bool = False
     roi: tuple[int, int, int, int] | None = None
+    compressed: bool | None = None
+
+    def image_type(self, default: str = IMAGE_TYPE) -> str:
+        """The live message type of this view's topic (:func:`topic_image_type`)."""
+        return topic_image_type(self.topic, self.compressed, default)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"name": self.name, "topic": self.topic}
@@ -95,6 +114,8 @@ class View:
         out["generic"] = bool(self.generic)
         if self.roi is not None:
             out["roi"] = [int(v) for v in self.roi]
+        if self.compressed is not None:
+            out["compressed"] = bool(self.compressed)
         return out
 
 
@@ -259,9 +280,9 @@ def _parse_pose(value: Any, where: str) -> Pose:
 def _parse_view(item: Any, where: str) -> View:
     if not isinstance(item, Mapping):
         raise ConfigError(where, f"must be a mapping with name and topic, got {item!r}", "")
-    unknown = sorted(set(item) - {"name", "topic", "pose", "generic", "roi"})
+    unknown = sorted(set(item) - {"name", "topic", "pose", "generic", "roi", "compressed"})
     if unknown:
-        raise ConfigError(where, f"unknown key(s) {unknown}", "use name, topic, pose, generic, roi")
+        raise ConfigError(where, f"unknown key(s) {unknown}", "use name, topic, pose, generic, roi, compressed")
     name = item.get("name")
     if not isinstance(name, str) or not _NAME_RE.match(name):
         raise ConfigError(f"{where}.name", f"{name!r} is not a valid view name",
@@ -273,6 +294,10 @@ def _parse_view(item: Any, where: str) -> View:
     generic = item.get("generic", False)
     if not isinstance(generic, bool):
         raise ConfigError(f"{where}.generic", f"must be true or false, got {generic!r}", "")
+    compressed = item.get("compressed")
+    if compressed is not None and not isinstance(compressed, bool):
+        raise ConfigError(f"{where}.compressed", f"must be true or false, got {compressed!r}",
+                          "true = the camera publishes sensor_msgs/msg/CompressedImage, false = Image")
     roi = None
     if item.get("roi") is not None:
         vals = _floats(item["roi"], 4, f"{where}.roi")
@@ -280,7 +305,8 @@ def _parse_view(item: Any, where: str) -> View:
             raise ConfigError(f"{where}.roi", f"{item['roi']!r} is not [x, y, w, h] in whole pixels "
                               "with x, y >= 0 and w, h >= 1", "")
         roi = tuple(int(v) for v in vals)
-    return View(name=name, topic=topic, pose=pose, generic=generic, roi=roi)  # type: ignore[arg-type]
+    return View(name=name, topic=topic, pose=pose, generic=generic, roi=roi,  # type: ignore[arg-type]
+                compressed=compressed)
 
 
 # --------------------------------------------------------------------------- labels

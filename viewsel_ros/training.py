@@ -55,6 +55,8 @@ class LoadOptions:
     align: str | None = None
     #: trials the alignment reference and common crop are chosen from (the first ones)
     align_trials: int = 60
+    #: also load the features the novelty scorers read (``pyramid``, :mod:`viewsel_ros.runtime.novelty`)
+    novelty: bool = False
 
 
 @dataclass
@@ -70,6 +72,8 @@ class Loaded:
     alignments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     #: what alignment did, per view: reference, crop, and every image that failed, with the reason
     alignment: dict[str, Any] = field(default_factory=dict)
+    #: kinds loaded only for the novelty scorers (LoadOptions.novelty): never a detector's features
+    extra_kinds: tuple[str, ...] = ()
 
 
 def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
@@ -86,7 +90,11 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
     config = ViewsConfig.load(opts.views) if opts.views else None
     labels = load_labels_csv(opts.labels) if opts.labels else None
     backbone = Backbone(get_spec(opts.backbone or DEFAULT_BACKBONE), threads=opts.threads)
-    extractor = FeatureExtractor(backbone, kinds=tuple(opts.kinds), cache_dir=opts.cache_dir)
+    from viewsel_ros.runtime.novelty import NOVELTY_KIND
+
+    extra = (NOVELTY_KIND,) if opts.novelty and NOVELTY_KIND not in opts.kinds else ()
+    kinds = tuple(opts.kinds) + extra
+    extractor = FeatureExtractor(backbone, kinds=kinds, cache_dir=opts.cache_dir)
     reader = TrialReader(list(opts.bags), config, labels=labels, strict=opts.strict)
     config = reader.config
     total = reader.expected_trials
@@ -101,10 +109,10 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
                              for v, (mdl, ref) in models.items()}}
         alignments = {v: mdl.to_arrays() for v, (mdl, _) in models.items()}
         trials = _aligned_trials(reader, {v: mdl for v, (mdl, _) in models.items()}, summary)
-    dataset = build_dataset(trials, config, extractor, kinds=opts.kinds, total=total, progress=progress)
+    dataset = build_dataset(trials, config, extractor, kinds=kinds, total=total, progress=progress)
     return Loaded(config=config, dataset=dataset, dropped=list(reader.dropped), warnings=list(reader.warnings),
                   backbone=backbone, extractor=extractor, seconds=time.perf_counter() - t0,
-                  alignments=alignments, alignment=summary)
+                  alignments=alignments, alignment=summary, extra_kinds=extra)
 
 
 def _fit_alignments(reader: Any, config: ViewsConfig, opts: LoadOptions, progress: Progress | None
@@ -227,7 +235,8 @@ def _heatmap_entry(loaded: Loaded, static: dict[str, Any], views_order: Sequence
 def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
              detectors: Sequence[str] = ("svm",), kinds: Sequence[str] | None = None, active: bool = True,
              max_views: int = DEFAULT_MAX_VIEWS, forest_params: dict[str, Any] | None = None,
-             models: dict[str, Any] | None = None, progress: Progress | None = None) -> dict[str, Any]:
+             models: dict[str, Any] | None = None, risk: dict[str, Any] | None = None,
+             progress: Progress | None = None) -> dict[str, Any]:
     """The cross-validation report (schema ``viewsel.report/1``) of a loaded data set.
 
     Every detector is scored on the same splits (paired). The SVM reads the first vector feature
@@ -240,10 +249,17 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     are also given under ``features_compared``; with the forest, ``heatmaps`` holds out-of-fold
     heat maps of the example trials (for the HTML report).
 
+    With the active pass, ``risk`` holds per detector the risk–coverage figures of the success
+    threshold on the outer held-out folds (:func:`viewsel_ros.evaluate.active.evaluate_active`'s
+    ``risk``: per mode and miss rate α, the realized miss rate, error among answered and answered
+    fraction, and the folds where α could be certified).
+
     Args:
         models: if given, filled with what was fitted on all trials: ``{"active": {detector:
             (ActiveSelector, info)}}`` (info of the forest holds the all-trial forests), so
             :func:`train` does not fit them again.
+        risk: the user's level ``{"max_miss_rate": α or None, "delta": δ, "max_error": E or None}``
+            (added to the report's miss rates; None: the report's standard ones only).
     """
     from viewsel_ros.evaluate.active import evaluate_active
     from viewsel_ros.evaluate.cv import make_splits
@@ -283,9 +299,11 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
                 X_iov=ds.X(first) if d == "forest" else None,
                 params=forest_params if d == "forest" else None, static_result=st,
                 forest_outputs=st.get("_outputs"), generic_views=loaded.config.generic_views, seed=seed,
-                mode_max_budget=max_views, progress=progress, return_model=models is not None)
+                mode_max_budget=max_views, progress=progress, return_model=models is not None,
+                success_class=loaded.config.success_class, risk=risk)
             if models is not None:
                 models.setdefault("active", {})[d] = active_results[d]["_model"]
+    risk_entries = {d: r.pop("risk") for d, r in active_results.items() if "risk" in r}
     report = build_report(per_kind[first], trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
                           protocol={"folds": folds, "repeats": repeats, "seed": seed},
                           active=active_results or None)
@@ -296,6 +314,8 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     else:
         report["mode"] = {"chosen": "static", "budget": 1, "detector": det0,
                           "reason": "active selection not evaluated" if len(ds.views) >= 2 else "one view only"}
+    if risk_entries:
+        report["risk"] = risk_entries
     report["features"] = first
     report["detector_features"] = {d: (FOREST_FEATURES if d == "forest" else first) for d in detectors}
     report["class_counts"] = ds.class_counts()
@@ -353,24 +373,43 @@ def choose_detector(report: dict[str, Any]) -> str:
 
 def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10, seed: int = 0,
           detector: str = "svm", force: bool = False, active: bool = True, max_views: int = DEFAULT_MAX_VIEWS,
-          forest_params: dict[str, Any] | None = None, progress: Progress | None = None) -> tuple[Path, dict]:
+          forest_params: dict[str, Any] | None = None, risk: dict[str, Any] | None = None,
+          novelty_quantile: float | None = None, progress: Progress | None = None) -> tuple[Path, dict]:
     """Evaluate (for the CV figures and the static ranking), fit every view's detector on all
     trials, and write the bundle. Returns the bundle path and the report.
 
+    ``novelty_quantile`` (default :data:`viewsel_ros.runtime.novelty.DEFAULT_QUANTILE`, 0: off):
+    every view's novelty scorer (:func:`fit_novelty`) is fitted and stored in the bundle, when the
+    data set holds the features it reads (``LoadOptions(novelty=True)``, or the forest's map); the
+    report's ``novelty`` says what was fitted (or why not).
+
     ``detector`` may name several (``"all"``, ``"svm,forest"``): all are evaluated on the same
     paired splits and the bundle keeps the one whose chosen mode has the highest nested accuracy
-    (:func:`choose_detector`; the reason is in the manifest's ``training.mode``)."""
+    (:func:`choose_detector`; the reason is in the manifest's ``training.mode``).
+
+    ``risk`` (``{"max_miss_rate": α, "delta": δ, "max_error": E}``; α 0 or None: off, δ still sets
+    the report's risk section): the success thresholds
+    of every ranking and budget are chosen by Learn then Test on the chosen detector's out-of-fold
+    conclusions (:func:`_risk_selection`) and the certified ones are stored in the manifest's
+    ``selection.risk``; the report's ``risk_bundle`` says what was certified, with a one-line
+    ``message`` (the number of failed trials needed when there are too few).
+
+    With an active selector, the verdict calibration map of every ranking and budget (the confidence
+    a verdict reports, :mod:`viewsel_ros.runtime.verdict_calibration`) is fitted on the same
+    out-of-fold conclusions (:func:`_verdict_calibration`) and stored as ``selection.verdict_calibration``."""
     from viewsel_ros.bundle import Bundle
     from viewsel_ros.learn.svm import SVMDetector
     from viewsel_ros.evaluate.deciders import forest_settings
 
     names = detector_names(detector)
-    vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES]
+    wanted = _check_train_risk(risk, active, loaded)
+    novelty_arrays, novelty_entry = fit_novelty(loaded, novelty_quantile, seed=seed)
+    vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES and k not in loaded.extra_kinds]
     kind = vector[0] if vector else FOREST_FEATURES
     models: dict[str, Any] = {}
     report = evaluate(loaded, folds=folds, repeats=repeats, seed=seed, detectors=names, kinds=vector or None,
                       active=active, max_views=max_views, forest_params=forest_params, models=models,
-                      progress=progress)
+                      risk=wanted or ({"delta": risk.get("delta")} if risk else None), progress=progress)
     detector = choose_detector(report)
     ds = loaded.dataset
     det_report = report["detectors"][detector]
@@ -412,6 +451,11 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
                          fallback_accuracy={k: float(v) for k, v in act["fallback"].items()})
         if int(mode["budget"]) >= 2:
             selection["fallback_threshold"] = float(selector.thresholds_[int(mode["budget"]) - 1])
+        selection["verdict_calibration"] = _verdict_calibration(fitted, ranking, list(ds.views))
+    if wanted is not None:
+        selection["risk"], message = _risk_selection(fitted, ranking, list(ds.views), list(ds.classes), mode, wanted,
+                                                     loaded.config.success_class)
+        report["risk_bundle"] = {**selection["risk"], "message": message}
     bundle = Bundle(
         views=loaded.config, classes=ds.classes,
         backbone={"name": loaded.backbone.spec.name, "sha256": loaded.backbone.sha256,
@@ -423,14 +467,272 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
         selection=selection,
         active=active_arrays,
         alignments=dict(loaded.alignments),
+        novelty=novelty_arrays,
         training={"trials": ds.n_trials, "class_counts": ds.class_counts(), "fingerprint": ds.fingerprint,
                   "sources": sorted(set(ds.sources.tolist())), "cv": report["detectors"][detector],
                   "protocol": report["protocol"], "dropped_trials": report["dropped_trials"],
                   "active": _active_summary(report.get("active", {}).get(detector)), "mode": report["mode"],
+                  "image_sizes": trained_image_sizes(loaded),
+                  **({"calibration": _calibration_summary(report["calibration"][detector])}
+                     if detector in report.get("calibration", {}) else {}),
                   **({"alignment": loaded.alignment} if loaded.alignment else {})},
     )
+    report["novelty"] = novelty_entry
     path = bundle.save(out, overwrite=force)
     return path, report
+
+
+def novelty_features(loaded: Loaded) -> np.ndarray | None:
+    """The (m, n, 14 C) features the novelty scorers read (:data:`~viewsel_ros.runtime.novelty.NOVELTY_KIND`)
+    of a loaded data set: loaded as such, or pooled from the forest's map; None when neither is there."""
+    from viewsel_ros.runtime.novelty import NOVELTY_KIND
+    from viewsel_ros.vision.features import pyramid_pool
+
+    ds = loaded.dataset
+    if NOVELTY_KIND in ds.features:
+        return ds.X(NOVELTY_KIND)
+    if FOREST_FEATURES in ds.features:
+        spec = loaded.backbone.spec
+        X = ds.X(FOREST_FEATURES)
+        m, n = X.shape[:2]
+        maps = X.reshape(m * n, spec.fmap_channels, spec.fmap_size, spec.fmap_size)
+        return pyramid_pool(maps).reshape(m, n, -1)
+    return None
+
+
+def fit_novelty(loaded: Loaded, quantile: float | None = None, *, seed: int = 0
+                ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """Every view's novelty scorer (:class:`viewsel_ros.runtime.novelty.NoveltyScorer`) on all trials.
+
+    Args:
+        loaded: the training data set (with the novelty features: :func:`novelty_features`).
+        quantile: the threshold's quantile of the out-of-fold scores (None: the default 0.99; 0: off).
+        seed: seed of the reference subsample (more than ``max_reference`` trials only).
+
+    Returns:
+        ``({view: scorer arrays}, report entry)``: the arrays go to the bundle (empty when off or
+        when the features were not loaded: the entry says why), the entry to the report's ``novelty``.
+
+    Raises:
+        ConfigError: a quantile outside [0.5, 1).
+    """
+    from viewsel_ros.runtime.novelty import DEFAULT_QUANTILE, NOVELTY_KIND, NoveltyScorer, check_quantile
+
+    q = DEFAULT_QUANTILE if quantile is None else quantile
+    if q == 0:
+        return {}, {"fitted": False, "reason": "off (novelty_quantile 0)"}
+    q = check_quantile(q, "--novelty-quantile")
+    X = novelty_features(loaded)
+    if X is None:
+        return {}, {"fitted": False, "reason": f"the {NOVELTY_KIND!r} features were not loaded "
+                    "(LoadOptions(novelty=True)); the bundle has no novelty check"}
+    views = list(loaded.dataset.views)
+    arrays, entry = {}, {"fitted": True, "quantile": q, "features": NOVELTY_KIND, "views": {}}
+    for j, v in enumerate(views):
+        scorer = NoveltyScorer(quantile=q, random_state=seed).fit(X[:, j])
+        arrays[v] = scorer.to_arrays()
+        entry["views"][v] = {"threshold": round(float(scorer.threshold_), 4),
+                             "median_oof": round(float(np.median(scorer.oof_scores_)), 4),
+                             "max_oof": round(float(scorer.oof_scores_.max()), 4), "trials": int(scorer.n_train_)}
+    n = loaded.dataset.n_trials
+    rank = min(n, int(np.ceil(q * (n + 1))))
+    entry["false_alarm_bound"] = round(1.0 - rank / (n + 1), 4)
+    return arrays, entry
+
+
+def bundle_novelty(loaded: Loaded, bundle_dir: str | Path, *, bags: Sequence[str | Path] = (),
+                   threads: int = 2, progress: Progress | None = None) -> dict[str, Any]:
+    """The trials' novelty against a bundle's scorers (``viewsel evaluate BAG --bundle MODEL``): per
+    view the scores, the fraction above the threshold and the trials flagged
+    (:func:`viewsel_ros.runtime.novelty.novelty_summary`), to check new recordings before trusting a
+    model on them.
+
+    The data set's features are used when they are what the bundle would compute (the same views,
+    rois and image sizes, no alignment); otherwise the ``bags`` are read again with the bundle's
+    views and every image goes through the bundle's own path (:meth:`VerifierModel.novelty`).
+
+    Raises:
+        BundleError: the bundle is invalid or has no novelty scorers.
+        ConfigError: the data set lacks a view of the bundle.
+    """
+    from viewsel_ros.bundle import Bundle
+    from viewsel_ros.errors import BundleError
+    from viewsel_ros.runtime.novelty import NoveltyScorer, novelty_summary
+
+    bundle = Bundle.load(bundle_dir)
+    if not bundle.novelty:
+        raise BundleError(str(bundle_dir), "has no novelty scorers (trained before they existed, or with "
+                          "--novelty-quantile 0)", "retrain it with this version of `viewsel train`")
+    ds = loaded.dataset
+    names = bundle.views.names
+    missing = [v for v in names if v not in ds.views]
+    if missing:
+        raise ConfigError("--bundle", f"the bundle's views {missing} are not views of the recordings "
+                          f"({list(ds.views)})", "pass the views file the bundle was trained with (--views)")
+    scorers = {v: NoveltyScorer.from_arrays(bundle.novelty[v], where=f"{bundle_dir}: novelty/{v}") for v in names}
+    rois = {v.name: v.roi for v in loaded.config.views}
+    sizes = (bundle.training or {}).get("image_sizes") or {}
+    same = (not bundle.alignments and not loaded.alignments
+            and all(rois.get(v.name) == v.roi for v in bundle.views.views)
+            and all(list(ds.image_sizes.get(v, ())) == list(sizes.get(v, ds.image_sizes.get(v, ()))) for v in names))
+    X = novelty_features(loaded) if same else None
+    how = "the recordings' features"
+    if X is None:
+        X, ids = _novelty_by_model(bundle, bags, threads, progress)
+        how = "the bundle's own path (views, rois, sizes and alignment of the bundle)"
+    else:
+        X = X[:, [list(ds.views).index(v) for v in names]]
+        ids = [str(t) for t in ds.trial_ids]
+    out = novelty_summary(scorers, X, names, ids)
+    out.update(bundle=str(bundle_dir), computed_with=how)
+    return out
+
+
+def _novelty_by_model(bundle: Any, bags: Sequence[str | Path], threads: int, progress: Progress | None
+                      ) -> tuple[np.ndarray, list[str]]:
+    """The bags read with the bundle's views, every image's novelty features through the bundle's model."""
+    from viewsel_ros.bundle import load_model
+    from viewsel_ros.io.bags import TrialReader
+    from viewsel_ros.runtime.novelty import NOVELTY_KIND
+
+    if not bags:
+        raise ConfigError("--bundle", "the recordings' features differ from the bundle's and no bags were given "
+                          "to read again", "pass the bags")
+    model = load_model(bundle, threads=threads)
+    reader = TrialReader(list(bags), bundle.views)
+    rows, ids = [], []
+    for trial in reader:
+        rows.append(np.stack([model.features(v, trial.images[v], kind=NOVELTY_KIND) for v in model.views]))
+        ids.append(trial.trial_id)
+        if progress is not None:
+            progress(len(ids), reader.expected_trials or 0, f"novelty {trial.trial_id}")
+    if not rows:
+        raise ConfigError("--bundle", "no complete trial in the bags for the bundle's views", "check the recordings")
+    return np.stack(rows), ids
+
+
+def trained_image_sizes(loaded: Loaded) -> dict[str, list[int]]:
+    """Per view ``[width, height]`` of the images training read (every image of a view has the
+    size of its first one, :func:`viewsel_ros.io.images.resize_to`): before alignment and roi, so
+    the size a live camera image must have. Stored as the manifest's ``training.image_sizes``; the
+    verifier resizes a live image of another size to it (:class:`viewsel_ros.runtime.model.VerifierModel`)."""
+    sizes = {v: [int(w), int(h)] for v, (w, h) in loaded.dataset.image_sizes.items()}
+    for v, arrays in loaded.alignments.items():  # the dataset saw the aligned crop: the raw size is the reference's
+        h, w = np.asarray(arrays["reference"]).shape[:2]
+        sizes[v] = [int(w), int(h)]
+    return {v: sizes[v] for v in loaded.dataset.views if v in sizes}
+
+
+def _check_train_risk(risk: dict[str, Any] | None, active: bool, loaded: Loaded) -> dict[str, Any] | None:
+    """The user's risk level for ``train`` (None when off), validated before any CV work.
+
+    Raises:
+        ConfigError: a bad level, or no active pass to take out-of-fold conclusions from.
+    """
+    from viewsel_ros.learn.risk import DEFAULT_DELTA, check_risk_params
+
+    r = dict(risk or {})
+    alpha = r.get("max_miss_rate") or None
+    if alpha is None:
+        if r.get("max_error") is not None:
+            raise ConfigError("--max-error", "is certified together with a miss rate", "give --max-miss-rate too")
+        return None
+    delta = r.get("delta")
+    delta = DEFAULT_DELTA if delta is None else delta
+    check_risk_params(alpha, delta, r.get("max_error"), "--max-miss-rate")
+    if not active or len(loaded.dataset.views) < 2:
+        why = "--static-only skips it" if not active else "a data set of one view has none"
+        raise ConfigError("--max-miss-rate", "the success threshold is learned from the out-of-fold conclusions of "
+                          f"the active pass, and {why}",
+                          "drop --static-only" if not active else "record at least two views")
+    return {"max_miss_rate": float(alpha), "delta": float(delta),
+            "max_error": None if r.get("max_error") is None else float(r["max_error"])}
+
+
+def _risk_selection(fitted: tuple[Any, dict[str, Any]], ranking: list[str], views: list[str], classes: list[str],
+                    mode: dict[str, Any], risk: dict[str, Any], success_class: str) -> tuple[dict[str, Any], str]:
+    """The manifest's ``selection.risk`` and the one line ``train`` prints.
+
+    Learn then Test (:mod:`viewsel_ros.learn.risk`) on the out-of-fold conclusions of the fitted
+    selector's inputs (:func:`viewsel_ros.evaluate.active.oof_paths`) for both rankings the verifier
+    can follow — ``active`` (the selector's) and ``static`` (the bundle's ``ranking``) — at every
+    budget, for the user's α and the report's standard levels. Only certified thresholds are stored:
+    ``lambda`` {ranking: {budget: λ}} at the user's α, ``levels`` {α: the same} for the verifier's
+    ``max_miss_rate`` parameter; ``certified`` says whether the bundle's own mode and budget is.
+    """
+    import math
+
+    from viewsel_ros.errors import DataError
+    from viewsel_ros.evaluate.active import fit_risk, risk_levels
+    from viewsel_ros.learn.risk import achievable_alpha
+
+    sel, info = fitted
+    if success_class not in classes:
+        raise DataError("--max-miss-rate", f"the success class {success_class!r} is not among the classes {classes}",
+                        "set success_class in the views file to the class a verified task has")
+    n = len(views)
+    alpha, delta, max_error = risk["max_miss_rate"], risk["delta"], risk["max_error"]
+    levels = risk_levels(alpha)
+    paths = _oof_paths(fitted, ranking, views)
+    budgets = list(range(1, n + 1))
+    certs = fit_risk(paths, info["y_idx"], classes.index(success_class), sel.thresholds_,
+                     {"active": budgets, "static": budgets}, levels, delta, max_error)
+    used = "static" if mode["chosen"] == "static" or sel.context_free_ else "active"
+    budget = int(mode["budget"])
+    own = certs[used][budget][alpha]
+
+    def table(a: float) -> dict[str, dict[str, float]]:
+        return {r: {str(b): float(c[a].threshold) for b, c in per.items() if c[a].certified}
+                for r, per in certs.items()}
+
+    entry = {"max_miss_rate": alpha, "delta": delta, "max_error": max_error, "success_class": success_class,
+             "certified": bool(own.certified), "ranking": used, "budget": budget, "n_fail": int(own.n_fail),
+             "failures_needed": int(own.failures_needed), "lambda": table(alpha),
+             "levels": {f"{a:g}": table(a) for a in levels}, "reason": own.reason,
+             "procedure": "Learn then Test, binomial tail p-values, fixed-sequence over the success threshold"}
+    what = f"{mode['chosen']} (budget {budget})"
+    err = f" and error among verdicts <= {max_error:g}" if max_error is not None else ""
+    if own.certified:
+        message = (f"risk: miss rate <= {alpha:g}{err} certified at delta {delta:g} for {what}: success needs "
+                   f"confidence >= {own.threshold:.4g} (training trials, out of fold: {own.misses} of {own.n_fail} "
+                   f"failed called success, {own.answered} of {own.trials} answered)")
+    elif own.too_few_failures:
+        best = math.ceil(1000 * achievable_alpha(own.n_fail, delta)) / 1000
+        message = (f"risk: --max-miss-rate {alpha:g} cannot be certified at delta {delta:g}: {own.n_fail} failed "
+                   f"trials, at least {own.failures_needed} needed even with no miss (record "
+                   f"{own.failures_needed - own.n_fail} more failed trials, or allow a miss rate >= {best:g}); "
+                   "no threshold stored for it")
+    else:
+        message = (f"risk: --max-miss-rate {alpha:g}{err} not certified at delta {delta:g} for {what}: "
+                   f"{own.reason}; no threshold stored for it")
+    return entry, message
+
+
+def _oof_paths(fitted: tuple[Any, dict[str, Any]], ranking: list[str], views: list[str]) -> dict[str, Any]:
+    """The fitted selector's out-of-fold conclusions on the training trials for both rankings the
+    verifier can follow (:func:`viewsel_ros.evaluate.active.oof_paths`; ``static``: the bundle's
+    ``ranking``): what the success thresholds and the verdict calibration map are fitted on."""
+    from viewsel_ros.evaluate.active import oof_paths
+
+    sel, info = fitted
+    static_rank = np.array([views.index(v) for v in ranking], dtype=np.intp)
+    return oof_paths(sel, info["oof_pred"], info["oof_proba"], static_rank)
+
+
+def _verdict_calibration(fitted: tuple[Any, dict[str, Any]], ranking: list[str], views: list[str]
+                         ) -> dict[str, dict[str, dict[str, Any]]]:
+    """The manifest's ``selection.verdict_calibration``: per ranking of
+    :data:`~viewsel_ros.learn.verdict_calibration.CALIBRATED_RANKINGS` (``active``) and budget 1..n,
+    the verdict calibration map ``{a, b, n}`` (:mod:`viewsel_ros.learn.verdict_calibration`)
+    fitted on the out-of-fold conclusions the risk control uses (:func:`_oof_paths`), stopped by the
+    one rule at each budget's fallback threshold (:func:`viewsel_ros.evaluate.active.fit_verdict_calibration`)."""
+    from viewsel_ros.evaluate.active import fit_verdict_calibration
+    from viewsel_ros.learn.verdict_calibration import CALIBRATED_RANKINGS
+
+    sel, info = fitted
+    budgets = list(range(1, len(views) + 1))
+    return fit_verdict_calibration(_oof_paths(fitted, ranking, views), info["y_idx"], sel.thresholds_,
+                                   {r: budgets for r in CALIBRATED_RANKINGS}).to_manifest()
 
 
 def _active_summary(act: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -440,6 +742,22 @@ def _active_summary(act: dict[str, Any] | None) -> dict[str, Any] | None:
     keys = ("accuracy", "std", "iov", "iov_chosen", "ocv_counts", "oracle_accuracy", "static_accuracy",
             "fallback", "mean_views_used", "generic_view_accuracy")
     return {k: act[k] for k in keys if k in act}
+
+
+def _calibration_summary(entry: dict[str, Any]) -> dict[str, Any]:
+    """The calibration figures worth keeping in a bundle's manifest: ECE, MCE and N per mode, of
+    the reported confidences and (``raw``) of the raw ones (the reliability bins stay in the report)."""
+    def brief(e: dict[str, Any]) -> dict[str, Any]:
+        out = {k: e[k] for k in ("ece", "mce", "n", "mean_confidence", "accuracy") if k in e}
+        if isinstance(e.get("raw"), dict):
+            out["raw"] = brief(e["raw"])
+        return out
+
+    out: dict[str, Any] = {k: brief(entry[k]) for k in ("static", "active") if k in entry}
+    if "fallback" in entry:
+        out["fallback"] = {b: brief(e) for b, e in entry["fallback"].items()}
+    out["bins"] = entry.get("bins")
+    return out
 
 
 def _plain_params(params: dict[str, Any]) -> dict[str, Any]:

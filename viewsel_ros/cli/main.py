@@ -45,6 +45,14 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
                         "before features; stored in the bundle, applied to live images (default: off)")
     p.add_argument("--align-trials", type=int, default=60, metavar="N",
                    help="trials the alignment reference and crop are chosen from (default 60)")
+    p.add_argument("--max-miss-rate", type=float, default=0.0, metavar="A",
+                   help="largest acceptable fraction of failed trials called success: the success threshold is "
+                        "chosen so that this holds with probability 1 - delta (Learn then Test); train stores it "
+                        "in the bundle, evaluate adds it to the report's risk section (default 0 = off)")
+    p.add_argument("--max-error", type=float, default=None, metavar="E",
+                   help="with --max-miss-rate: also bound the error among the verdicts given (default: not bounded)")
+    p.add_argument("--risk-delta", type=float, default=None, metavar="D",
+                   help="the risk guarantees hold with probability 1 - D over the training trials (default 0.1)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "random forest on the CNN's feature map; heat maps), or all (both evaluated on the same "
                         "splits, the better kept) (default svm)")
     p.add_argument("--report", metavar="FILE.json", help="also write the CV report")
+    p.add_argument("--novelty-quantile", type=float, default=0.99, metavar="Q",
+                   help="per view, images scoring above this quantile of the training images' out-of-fold novelty "
+                        "scores are unfamiliar: the verifier does not trust them (default 0.99: about 1 %% of normal "
+                        "images; 0 = no novelty check)")
 
     p = sub.add_parser("evaluate", help="cross-validate every view and the selection procedure")
     _add_data_args(p)
@@ -78,6 +90,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--detector", default="svm",
                    help="svm, forest, all, or a comma list, scored on the same splits (default svm)")
     p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
+    p.add_argument("--bundle", metavar="MODEL", default=None,
+                   help="also score the trials' novelty against this model bundle (per view: scores, the fraction "
+                        "above its threshold, the trials flagged; the report's 'novelty'): check new recordings "
+                        "before trusting a model on them")
 
     p = sub.add_parser("heatmap", help="PNG heat maps of a forest bundle's detectors over recorded trials, per view",
                        description="For every trial and view: the discriminative forest's heat map over the pixels "
@@ -128,7 +144,7 @@ def _kinds(text: str) -> list[str]:
     return kinds
 
 
-def _load(args: argparse.Namespace, kinds: list[str]):
+def _load(args: argparse.Namespace, kinds: list[str], novelty: bool = False):
     from viewsel_ros.training import LoadOptions, default_cache_dir, load_dataset
 
     cache = None if args.no_cache else Path(args.cache) if args.cache else default_cache_dir()
@@ -136,7 +152,8 @@ def _load(args: argparse.Namespace, kinds: list[str]):
     try:
         loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
                                           backbone=args.backbone, kinds=kinds, cache_dir=cache,
-                                          threads=args.threads, align=args.align, align_trials=args.align_trials),
+                                          threads=args.threads, align=args.align, align_trials=args.align_trials,
+                                          novelty=novelty),
                               progress=bar)
     finally:
         bar.close()
@@ -153,6 +170,23 @@ def _print_reader_problems(warnings: list[str], dropped: list[tuple[str, str]]) 
         print(f"warning: {w}", file=sys.stderr)
     for trial, reason in dropped:
         print(f"warning: dropped trial {trial}: {reason}", file=sys.stderr)
+
+
+def _risk(args: argparse.Namespace) -> dict | None:
+    """The user's risk level from --max-miss-rate, --max-error, --risk-delta (validated by the core)."""
+    from viewsel_ros.learn.risk import DEFAULT_DELTA, check_risk_params
+
+    if args.max_miss_rate < 0:
+        raise ConfigError("--max-miss-rate", f"must be in [0, 1), got {args.max_miss_rate:g}",
+                          "use e.g. --max-miss-rate 0.05, or 0 for off")
+    delta = DEFAULT_DELTA if args.risk_delta is None else args.risk_delta
+    if not args.max_miss_rate:
+        if args.max_error is not None:
+            raise ConfigError("--max-error", "is certified together with a miss rate", "give --max-miss-rate too")
+        check_risk_params(0.05, delta, None, "--risk-delta")
+        return {"max_miss_rate": None, "delta": delta, "max_error": None}
+    check_risk_params(args.max_miss_rate, delta, args.max_error, "--max-miss-rate")
+    return {"max_miss_rate": args.max_miss_rate, "delta": delta, "max_error": args.max_error}
 
 
 def _forest_params(args: argparse.Namespace) -> dict | None:
@@ -193,21 +227,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     detectors = detector_names(args.detector)
     kinds = _kinds(args.features)
-    loaded = _load(args, list(kinds_for(detectors, kinds)))
+    risk = _risk(args)
+    if args.bundle:  # the bundle is checked before any feature work
+        from viewsel_ros.bundle import Bundle
+
+        Bundle.load(args.bundle)
+    loaded = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.bundle))
     _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
         report = evaluate(loaded, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
                           kinds=kinds, active=not args.static_only, max_views=args.max_views,
-                          forest_params=_forest_params(args), progress=bar)
+                          forest_params=_forest_params(args), risk=risk, progress=bar)
     finally:
         bar.close()
+    if args.bundle:
+        from viewsel_ros.training import bundle_novelty
+
+        report["novelty"] = bundle_novelty(loaded, args.bundle, bags=args.bags, threads=args.threads)
     write_json(args.report, report)
     if args.html:
         from viewsel_ros.viz.report import write_html
 
         write_html(args.html, report, loaded.config, loaded.dataset.examples)
     print(summarize_report(report))
+    if args.bundle:
+        print(novelty_line(report["novelty"]))
     print(f"report written to {args.report}" + (f" and {args.html}" if args.html else ""))
     return 0
 
@@ -219,20 +264,54 @@ def cmd_train(args: argparse.Namespace) -> int:
     if len(kinds) != 1:
         raise ConfigError("--features", "train takes one feature kind", "pass --features pooled or --features pyramid")
     detectors = detector_names(args.detector)
-    loaded = _load(args, list(kinds_for(detectors, kinds)))
+    risk = _risk(args)
+    if risk["max_miss_rate"] and args.static_only:
+        raise ConfigError("--max-miss-rate", "the success threshold is learned from the out-of-fold conclusions "
+                          "of the active pass, which --static-only skips", "drop --static-only")
+    if args.novelty_quantile:  # checked before any feature work
+        from viewsel_ros.runtime.novelty import check_quantile
+
+        check_quantile(args.novelty_quantile, "--novelty-quantile")
+    loaded = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.novelty_quantile))
     _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
         path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
                              detector=",".join(detectors), force=args.force, active=not args.static_only,
-                             max_views=args.max_views, forest_params=_forest_params(args), progress=bar)
+                             max_views=args.max_views, forest_params=_forest_params(args),
+                             risk=risk, novelty_quantile=args.novelty_quantile, progress=bar)
     finally:
         bar.close()
     if args.report:
         write_json(args.report, report)
     print(summarize_report(report))
+    if "risk_bundle" in report:
+        print(report["risk_bundle"]["message"])
+    print(novelty_line(report.get("novelty") or {}))
     print(f"bundle written to {path}")
     return 0
+
+
+def novelty_line(entry: dict) -> str:
+    """One line about the novelty check: what ``train`` fitted, or what ``evaluate --bundle`` found."""
+    if "trials" in entry and "views" in entry and "fraction_above" in entry:  # evaluate --bundle
+        views = entry["views"]
+        worst = max(views, key=lambda v: views[v]["fraction_above"])
+        flagged = entry.get("trials_flagged", [])
+        shown = ", ".join(flagged[:5]) + (", ..." if len(flagged) > 5 else "")
+        n_img = sum(len(v["scores"]) for v in views.values())
+        above = sum(v["n_flagged"] for v in views.values())
+        return (f"novelty against {entry.get('bundle')}: {above} of {n_img} images ({100 * entry['fraction_above']:.1f} %) "
+                f"above their view's threshold; {len(flagged)} of {entry['trials']} trials have an unfamiliar view"
+                + (f" ({shown})" if flagged else "")
+                + (f"; most unfamiliar view {worst} ({100 * views[worst]['fraction_above']:.0f} % of its images)"
+                   if views[worst]["fraction_above"] > 0 else ""))
+    if entry.get("fitted"):
+        thr = [v["threshold"] for v in entry["views"].values()]
+        return (f"novelty: every view's threshold set at the {entry['quantile']:g} quantile of its out-of-fold scores "
+                f"({min(thr):.2f} .. {max(thr):.2f}); a normal image is flagged with probability <= "
+                f"{entry['false_alarm_bound']:.3f}")
+    return f"novelty: not fitted ({entry.get('reason', 'off')})"
 
 
 def cmd_heatmap(args: argparse.Namespace) -> int:

@@ -11,7 +11,10 @@ outer test trial gets IOV -> OCV -> outcome (:func:`fallback_outcomes`, the one 
 :mod:`viewsel_ros.runtime.fallback`) from the detectors trained on the whole outer training part.
 The oracle counts a trial as right when any view's outer out-of-fold detector is right on it (an
 upper bound no selector can beat). :func:`fit_active` is the same procedure on all trials (the
-model a bundle stores), which is why it lives here beside :func:`evaluate_active`.
+model a bundle stores), which is why it lives here beside :func:`evaluate_active`. The training
+trials' out-of-fold conclusions (:func:`oof_paths`) are what the success thresholds of a bounded
+miss rate (:func:`fit_risk`) and the verdict calibration maps (:func:`fit_verdict_calibration`) are
+fitted on, in every outer training part as ``train`` fits them on all trials.
 """
 
 from __future__ import annotations
@@ -27,11 +30,24 @@ from threadpoolctl import threadpool_limits
 from viewsel_ros.errors import ConfigError, DataError
 from viewsel_ros.learn.active import ActiveSelector, majority_correct
 from viewsel_ros.learn.mode import select_mode
+from viewsel_ros.learn.risk import (
+    DEFAULT_DELTA,
+    REPORT_ALPHAS,
+    Certificate,
+    certify,
+    check_risk_params,
+    failures_needed,
+    grid_counts,
+)
 from viewsel_ros.learn.smo import platt
 from viewsel_ros.learn.static import rank_views
+from viewsel_ros.learn.verdict_calibration import CALIBRATED_RANKINGS, VerdictCalibrator
 from viewsel_ros.progress import Progress
-from viewsel_ros.runtime.fallback import fallback_predict
+from viewsel_ros.runtime.active import rank_by_scores
+from viewsel_ros.runtime.fallback import FallbackPath, fallback_path, fallback_predict
 from viewsel_ros.runtime.linear import proba_from_decisions
+from viewsel_ros.runtime.verdict_calibration import VerdictCalibration
+from viewsel_ros.evaluate.calibration import held_out_calibration
 from viewsel_ros.evaluate.cv import (
     Splits,
     Ticker,
@@ -55,11 +71,19 @@ from viewsel_ros.evaluate.deciders import (
 )
 
 __all__ = [
+    "RANKINGS",
     "FallbackOutcomes",
     "evaluate_active",
     "fallback_outcomes",
     "fit_active",
+    "fit_risk",
+    "fit_verdict_calibration",
+    "oof_paths",
+    "risk_levels",
 ]
+
+#: The two rankings a verification can follow: the active selector's (from the IOV image) and the static one.
+RANKINGS = ("active", "static")
 
 
 def _calibration_folds(y_loc: np.ndarray, settings: Mapping[str, Any]) -> list[tuple[np.ndarray, np.ndarray]] | None:
@@ -161,7 +185,9 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
 
     Returns:
         ``(selector, info)``; info holds ``correct`` (m, n) majority labels, ``static_rank``,
-        ``calib_a``/``calib_b`` (n, n_out) and ``folds`` (the k used).
+        ``calib_a``/``calib_b`` (n, n_out), ``folds`` (the k used), ``y_idx`` (m,) and the
+        out-of-fold detector outputs the selector learned from, ``oof_pred`` (R, m, n) and
+        ``oof_proba`` (R, m, n, k) (what :func:`oof_paths` turns into the risk control's input).
 
     Raises:
         DataError: too few trials per class, bad shapes or values.
@@ -199,7 +225,7 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     with threadpool_limits(limits=1, user_api="blas"):
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=pred_in, oof_proba=inp["proba"])
     info = {"correct": majority_correct(inp["correct"]), "static_rank": inp["static_rank"], "calib_a": inp["calib_a"],
-            "calib_b": inp["calib_b"], "folds": k}
+            "calib_b": inp["calib_b"], "folds": k, "y_idx": y_idx, "oof_pred": pred_in, "oof_proba": inp["proba"]}
     return sel, info
 
 
@@ -218,7 +244,8 @@ def _fit_active_forest(A: np.ndarray, Xi: np.ndarray, labels: np.ndarray, y_idx:
     with threadpool_limits(limits=1, user_api="blas"):
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=inp["pred"], oof_proba=inp["proba"])
     info = {"correct": inp["correct"][0], "static_rank": inp["static_rank"], "folds": 0,
-            "forests": [e["models"][0] for e in extras], "oob_filled": int(sum(e["oob_filled"] for e in extras))}
+            "forests": [e["models"][0] for e in extras], "oob_filled": int(sum(e["oob_filled"] for e in extras)),
+            "y_idx": y_idx, "oof_pred": inp["pred"], "oof_proba": inp["proba"]}
     return sel, info
 
 
@@ -243,6 +270,9 @@ class FallbackOutcomes:
         rank: (T, n) views best first. pred: (B, T) class index. n_used: (B, T) views classified.
         views: list of B (T, budget) arrays of the views classified (-1 beyond ``n_used``).
         images: (B, T) images acquired (the IOV's included when it was not classified).
+        uncertain: (B, T) bool: the budget was spent on a success conclusion below the success
+            threshold (all False without one).
+        confidence: (B, T) the verdict's confidence (the fallback's, at the view it stopped at).
     """
 
     rank: np.ndarray
@@ -250,10 +280,13 @@ class FallbackOutcomes:
     n_used: np.ndarray
     views: list[np.ndarray]
     images: np.ndarray
+    uncertain: np.ndarray
+    confidence: np.ndarray
 
 
 def fallback_outcomes(selector: ActiveSelector, x_iov: np.ndarray, proba: np.ndarray, pred: np.ndarray,
-                      budgets: Sequence[int]) -> FallbackOutcomes:
+                      budgets: Sequence[int], *, success: int | None = None,
+                      success_thresholds: Mapping[int, float | None] | None = None) -> FallbackOutcomes:
     """The scored path of active selection + fallback on held-out trials: IOV -> ranking -> the
     one fallback rule (:func:`viewsel_ros.runtime.fallback.fallback_predict`) at each budget.
 
@@ -263,6 +296,9 @@ def fallback_outcomes(selector: ActiveSelector, x_iov: np.ndarray, proba: np.nda
         proba: (T, n, k) every view's calibrated probabilities.
         pred: (T, n) every view's decided class index.
         budgets: fallback budgets (1 = plain active selection).
+        success: index of the success class (with ``success_thresholds``).
+        success_thresholds: {budget: λ} the success gate of each budget (:mod:`viewsel_ros.learn.risk`);
+            a budget missing or None: no gate.
     """
     rank = selector.rank(x_iov)
     T = rank.shape[0]
@@ -271,15 +307,230 @@ def fallback_outcomes(selector: ActiveSelector, x_iov: np.ndarray, proba: np.nda
     out_pred = np.empty((nb, T), dtype=np.intp)
     out_used = np.empty((nb, T), dtype=np.intp)
     images = np.empty((nb, T), dtype=np.intp)
+    uncertain = np.zeros((nb, T), dtype=bool)
+    conf = np.empty((nb, T))
     views = []
     for i, b in enumerate(budgets):
+        lam = None if success_thresholds is None else success_thresholds.get(int(b))
         res = fallback_predict(rank, proba, float(selector.thresholds_[b - 1]), int(b), preds_per_view=pred,
-                               fusion=selector.fusion)
-        out_pred[i], out_used[i] = res.pred, res.n_used
+                               fusion=selector.fusion, success=success, success_threshold=lam)
+        out_pred[i], out_used[i], uncertain[i], conf[i] = res.pred, res.n_used, res.uncertain, res.confidence
         took_iov = (res.views == selector.iov_).any(axis=1)
         images[i] = res.n_used + (needs_iov & ~took_iov)
         views.append(res.views)
-    return FallbackOutcomes(rank=rank, pred=out_pred, n_used=out_used, views=views, images=images)
+    return FallbackOutcomes(rank=rank, pred=out_pred, n_used=out_used, views=views, images=images,
+                            uncertain=uncertain, confidence=conf)
+
+
+# ----------------------------------------------------------------------------- risk control
+def risk_levels(max_miss_rate: float | None = None) -> list[float]:
+    """The miss rates a report and a bundle certify: :data:`~viewsel_ros.learn.risk.REPORT_ALPHAS`
+    and the user's (when set), ascending."""
+    levels = {float(a) for a in REPORT_ALPHAS}
+    if max_miss_rate:
+        levels.add(float(max_miss_rate))
+    return sorted(levels)
+
+
+def oof_paths(selector: ActiveSelector, oof_pred: Any, oof_proba: Any, static_rank: Any) -> dict[str, FallbackPath]:
+    """The fallback's out-of-fold conclusions on the training trials after 1..n views, per ranking.
+
+    ``active``: ranked by the selector's out-of-fold ``S`` margins through its score transform (the
+    ranking :class:`~viewsel_ros.learn.active.ActiveSelector` chooses its fallback thresholds on);
+    ``static``: ``static_rank`` for every trial. The probabilities and decisions are the detectors'
+    out-of-fold ones the selector learned from (``fit_active``'s ``info["oof_pred"]``/``["oof_proba"]``).
+
+    Args:
+        selector: the fitted selector.
+        oof_pred: ([R,] m, n) out-of-fold class indices. oof_proba: ([R,] m, n, k) their probabilities.
+        static_rank: (n,) view indices, best first.
+
+    Returns:
+        {ranking: :class:`~viewsel_ros.runtime.fallback.FallbackPath` of R·m rows (repeat-major)}.
+    """
+    P = np.asarray(oof_proba, dtype=np.float64)
+    pr = np.asarray(oof_pred)
+    if P.ndim == 3:
+        P, pr = P[None], pr[None]
+    R, m, n, k = P.shape
+    act = rank_by_scores(selector.score_a_ * selector.oof_scores_ + selector.score_b_, selector.static_rank_)
+    ranks = {"active": np.tile(act, (R, 1)),
+             "static": np.tile(np.asarray(static_rank, dtype=np.intp), (R * m, 1))}
+    return {name: fallback_path(r, P.reshape(R * m, n, k), pr.reshape(R * m, n).astype(np.intp), selector.fusion)
+            for name, r in ranks.items()}
+
+
+def fit_risk(paths: Mapping[str, FallbackPath], y_idx: Any, success: int, thresholds: Any,
+             budgets: Mapping[str, Sequence[int]], alphas: Sequence[float], delta: float = DEFAULT_DELTA,
+             max_error: float | None = None) -> dict[str, dict[int, dict[float, Certificate]]]:
+    """Learn then Test (:mod:`viewsel_ros.learn.risk`) for every ranking, budget and miss rate.
+
+    Args:
+        paths: :func:`oof_paths`. y_idx: (m,) true class indices. success: the success class's index.
+        thresholds: (n,) the fallback threshold of each budget (``ActiveSelector.thresholds_``).
+        budgets: {ranking: budgets to certify}. alphas: miss rates. delta, max_error: see the module.
+
+    Returns:
+        {ranking: {budget: {alpha: Certificate}}}.
+    """
+    yi = np.asarray(y_idx)
+    m = yi.size
+    out: dict[str, dict[int, dict[float, Certificate]]] = {}
+    for name, bs in budgets.items():
+        path = paths[name]
+        R, n = path.pred.shape[0] // m, path.pred.shape[1]
+        out[name] = {}
+        for b in bs:
+            counts = grid_counts(path.pred.reshape(R, m, n), path.confidence.reshape(R, m, n), yi,
+                                 success=int(success), threshold=float(np.asarray(thresholds)[int(b) - 1]),
+                                 budget=int(b))
+            out[name][int(b)] = {float(a): certify(counts, a, delta, max_error) for a in alphas}
+    return out
+
+
+def fit_verdict_calibration(paths: Mapping[str, FallbackPath], y_idx: Any, thresholds: Any,
+                            budgets: Mapping[str, Sequence[int]]) -> VerdictCalibration:
+    """The verdict calibration maps (:mod:`viewsel_ros.learn.verdict_calibration`) of the given rankings and budgets.
+
+    Fitted on the same out-of-fold conclusions as :func:`fit_risk` (``paths``: :func:`oof_paths`),
+    stopped by the one rule at each budget's fallback threshold: what ``train`` stores and what
+    every outer fold of :func:`evaluate_active` fits on its training part (both for the rankings of
+    :data:`~viewsel_ros.learn.verdict_calibration.CALIBRATED_RANKINGS`).
+
+    Args:
+        paths: :func:`oof_paths`. y_idx: (m,) true class indices.
+        thresholds: (n,) the fallback threshold of each budget (``ActiveSelector.thresholds_``).
+        budgets: {ranking: budgets to fit}.
+
+    Returns:
+        The runtime :class:`~viewsel_ros.runtime.verdict_calibration.VerdictCalibration` of the maps
+        (what a bundle stores, ``to_manifest()``; ``apply`` reports raw confidences through them).
+    """
+    yi = np.asarray(y_idx)
+    m = yi.size
+    maps = {}
+    for name, bs in budgets.items():
+        path = paths[name]
+        R, n = path.pred.shape[0] // m, path.pred.shape[1]
+        maps[name] = {int(b): VerdictCalibrator().fit(path.pred.reshape(R, m, n), path.confidence.reshape(R, m, n), yi,
+                                                      threshold=float(np.asarray(thresholds)[int(b) - 1]),
+                                                      budget=int(b)).map_
+                      for b in bs}
+    return VerdictCalibration(maps)
+
+
+def _risk_setup(success_class: str | None, classes: np.ndarray, risk: Mapping[str, Any] | None
+                ) -> dict[str, Any] | None:
+    """The risk section's settings, or None when there is no success class among the classes."""
+    r = dict(risk or {})
+    alpha = r.get("max_miss_rate") or None
+    delta = float(r.get("delta", DEFAULT_DELTA) or DEFAULT_DELTA)
+    max_error = r.get("max_error")
+    names = [str(c) for c in classes]
+    if success_class is None or str(success_class) not in names:
+        if alpha is not None:
+            raise DataError("--max-miss-rate", f"the success class {success_class!r} is not among the classes {names}",
+                            "set success_class in the views file to the class a verified task has")
+        return None
+    if alpha is not None or max_error is not None:
+        if alpha is None:
+            raise ConfigError("--max-error", "is tested together with a miss rate", "give --max-miss-rate too")
+        check_risk_params(alpha, delta, max_error, "--max-miss-rate")
+    else:
+        check_risk_params(REPORT_ALPHAS[0], delta, None, "--risk-delta")
+    return {"success": names.index(str(success_class)), "success_class": str(success_class),
+            "alphas": risk_levels(alpha), "alpha": None if alpha is None else float(alpha), "delta": delta,
+            "max_error": None if max_error is None else float(max_error)}
+
+
+def _risk_modes(blist: Sequence[int], cap: int) -> list[tuple[str, int]]:
+    return [("static", 1), ("active", 1)] + [("active+fallback", b) for b in blist if 2 <= b <= cap]
+
+
+def _fold_risk(sel: ActiveSelector, inp: Mapping[str, np.ndarray], paths: Mapping[str, FallbackPath],
+               y_loc: np.ndarray, x_iov_te: np.ndarray, proba_te: np.ndarray, pred_te: np.ndarray, y_te: np.ndarray,
+               modes: Sequence[tuple[str, int]], setup: Mapping[str, Any]) -> dict[str, Any]:
+    """One outer fold: λ fitted on the training part exactly as ``train`` fits it (its out-of-fold
+    conclusions ``paths``, :func:`oof_paths`), applied to the test trials; the test counts per mode and miss rate."""
+    s = int(setup["success"])
+    budgets = {"static": [1], "active": sorted({b for mode, b in modes if mode != "static"})}
+    certs = fit_risk(paths, y_loc, s, sel.thresholds_, budgets, setup["alphas"], setup["delta"], setup["max_error"])
+    static_rank_te = np.tile(np.asarray(inp["static_rank"], dtype=np.intp), (y_te.size, 1))
+
+    def run(mode: str, b: int, lam: float | None) -> tuple[np.ndarray, np.ndarray]:
+        if mode == "static":
+            res = fallback_predict(static_rank_te, proba_te, float(sel.thresholds_[b - 1]), b, preds_per_view=pred_te,
+                                   fusion=sel.fusion, success=s, success_threshold=lam)
+            return res.pred, res.uncertain
+        fo = fallback_outcomes(sel, x_iov_te, proba_te, pred_te, [b], success=s,
+                               success_thresholds=None if lam is None else {b: lam})
+        return fo.pred[0], fo.uncertain[0]
+
+    fail = y_te != s
+
+    def counts(pred: np.ndarray, unc: np.ndarray) -> dict[str, int]:
+        ans = ~unc
+        return {"trials": int(y_te.size), "failed": int(fail.sum()), "answered": int(ans.sum()),
+                "misses": int((ans & fail & (pred == s)).sum()), "wrong": int((ans & (pred != y_te)).sum())}
+
+    out: dict[str, Any] = {}
+    for mode, b in modes:
+        ranking = "static" if mode == "static" else "active"
+        p0, u0 = run(mode, b, None)
+        levels = {}
+        for a in setup["alphas"]:
+            c = certs[ranking][b][a]
+            entry: dict[str, Any] = {"certified": c.certified, "lambda": c.threshold, "train_failed": c.n_fail}
+            if c.certified:
+                entry.update(counts(*run(mode, b, c.threshold)))
+            levels[a] = entry
+        out[f"{mode}/{b}"] = {"ungated": counts(p0, u0), "levels": levels}
+    return out
+
+
+def _ratio(a: int, b: int) -> float | None:
+    return None if b == 0 else float(a / b)
+
+
+def _risk_section(folds: Sequence[Mapping[str, Any]], modes: Sequence[tuple[str, int]], setup: Mapping[str, Any]
+                  ) -> dict[str, Any]:
+    """Pool the outer folds' risk counts into the report's ``risk`` entry of one detector."""
+    F = len(folds)
+    entries = []
+    for mode, b in modes:
+        key = f"{mode}/{b}"
+        ung = {k: sum(f[key]["ungated"][k] for f in folds) for k in ("trials", "failed", "misses", "wrong")}
+        levels = {}
+        for a in setup["alphas"]:
+            per = [f[key]["levels"][a] for f in folds]
+            cert = [e for e in per if e["certified"]]
+            tot = {k: sum(e[k] for e in cert) for k in ("trials", "failed", "answered", "misses", "wrong")}
+            lams = [float(e["lambda"]) for e in cert]
+            levels[f"{a:g}"] = {
+                "folds": F, "folds_certified": len(cert),
+                "certified_in_fold": [bool(e["certified"]) for e in per],
+                "miss_rate": _ratio(tot["misses"], tot["failed"]),
+                "answered": _ratio(tot["answered"], tot["trials"]),
+                "error_among_answered": _ratio(tot["wrong"], tot["answered"]),
+                "test_trials": tot["trials"], "test_failed": tot["failed"], "misses": tot["misses"],
+                "lambda_median": float(np.median(lams)) if lams else None,
+                "lambda_range": [float(min(lams)), float(max(lams))] if lams else None,
+                "train_failed_median": float(np.median([e["train_failed"] for e in per])),
+                "failures_needed": failures_needed(a, setup["delta"]),
+            }
+        entries.append({"mode": mode, "budget": int(b),
+                        "ungated": {"miss_rate": _ratio(ung["misses"], ung["failed"]),
+                                    "error": _ratio(ung["wrong"], ung["trials"]), "test_failed": ung["failed"],
+                                    "test_trials": ung["trials"]},
+                        "levels": levels})
+    return {"success_class": setup["success_class"], "delta": setup["delta"], "max_error": setup["max_error"],
+            "max_miss_rate": setup["alpha"], "alphas": [f"{a:g}" for a in setup["alphas"]],
+            "procedure": "Learn then Test, binomial tail p-values, fixed-sequence over the success threshold",
+            "note": ("on the outer held-out folds: the success threshold of each fold is fitted on its training "
+                     "part's out-of-fold conclusions, as train fits it, and applied to its test trials; miss rate = "
+                     "failed test trials called success / failed test trials, answered = verdicts given / test "
+                     "trials, over the folds where the level was certified (each trial once per repeat)"),
+            "modes": entries}
 
 
 def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Splits | None = None, *,
@@ -291,7 +542,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
                     selector_params: Mapping[str, Any] | None = None, mode_margin: float = 0.01,
                     mode_z: float = 2.0, progress: Progress | None = None, n_jobs: int | None = None,
                     return_predictions: bool = False, forest_outputs: tuple | None = None,
-                    return_model: bool = False) -> dict[str, Any]:
+                    return_model: bool = False, success_class: str | None = None,
+                    risk: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Nested CV of two-stage active selection (IOV -> OCV), its fallback, the oracle and baselines.
 
     See the module doc (*Nested estimate of active selection*). Paired with
@@ -332,10 +584,20 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
             forests are not grown twice.
         return_model: also return :func:`fit_active`'s ``(selector, info)`` on all trials under
             ``"_model"`` (what ``viewsel train`` stores; info of the forest holds its forests).
+        success_class: the class a verified task has; with it (and when it is one of the classes)
+            the result gets ``risk``: per mode (static, active, active+fallback at each budget up to
+            ``mode_max_budget``) and miss rate (:data:`~viewsel_ros.learn.risk.REPORT_ALPHAS` and
+            the user's), the held-out miss rate, answered fraction and error among answered of the
+            success threshold fitted in each outer training part (:func:`fit_risk`), with the folds
+            where the level could be certified.
+        risk: ``{"max_miss_rate": α or None, "delta": δ, "max_error": E or None}``: the user's level.
         return_predictions: also return, under ``"_predictions"`` (not JSON-serialisable), the
             outer :class:`ViewPredictions` (``vp``) and (R, m) arrays ``ocv``, ``active_pred``,
-            ``static_pred``, ``fallback_pred``/``views_used``/``images`` {budget: (R, m)}, and
-            ``iov_per_fold`` (F,).
+            ``static_pred``, ``fallback_pred``/``views_used``/``images`` {budget: (R, m)},
+            ``iov_per_fold`` (F,), ``confidence`` {``static``, ``active``: (R, m), ``fallback``:
+            {budget: (R, m)}} (each verdict's reported confidence: its raw one through the verdict
+            calibration map fitted on the outer training part, as the ``calibration`` entry bins it)
+            and ``raw_confidence`` (the same, raw: what the fallback rule decides on).
 
     Returns:
         A JSON-ready dict with (at least) ``accuracy`` (nested active), ``std`` (across repeats),
@@ -347,7 +609,12 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         ``fallback_threshold`` {budget: threshold of the all-data model}, ``fallback_thresholds_chosen``
         {budget: {threshold: outer folds}}, ``generic_view_accuracy`` {view: accuracy} (when generic
         views exist), ``mean_view_accuracy``, ``mode`` {mode, budget, reason, gains}, ``repeats``,
-        ``folds``, ``inner_folds``, ``selector`` (its parameters), ``iov_features_separate``.
+        ``folds``, ``inner_folds``, ``selector`` (its parameters), ``iov_features_separate``,
+        ``calibration`` (:func:`~viewsel_ros.evaluate.calibration.calibration_entry`: reliability bins,
+        ECE and MCE of the outer held-out verdicts' reported confidences — each outer training part
+        fits the verdict calibration map (:func:`fit_verdict_calibration`) on its out-of-fold
+        conclusions, as ``train`` does, and it is applied to its test trials — with the raw
+        confidences' figures under ``raw``; static, active and fallback by budget).
 
     Raises:
         DataError: the data cannot support the protocol, bad shapes or values, unknown generic views.
@@ -375,6 +642,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         splits = make_splits(labels, folds=folds, repeats=repeats, seed=0 if seed is None else seed)
     outer, rep_of, fold_counts = repeat_structure(splits, labels.size)
     _selector(selector_params)._check_params()
+    risk_setup = _risk_setup(success_class, classes, risk)
+    cap = n if mode_max_budget is None else int(mode_max_budget)
+    risk_modes = _risk_modes(blist, cap)
     F = len(outer)
     fold_list = list(outer)
     if forest:
@@ -433,9 +703,28 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         pred_te = vp.pred[r, te].astype(np.intp)  # (t_te, n)
         rows = np.arange(te.size)
         fb = fallback_outcomes(sel, Xi[te, sel.iov_], proba_te, pred_te, blist)
-        return {"iov": sel.iov_, "ocv": rank[:, 0], "static": int(inp["static_rank"][0]),
-                "active": pred_te[rows, rank[:, 0]], "fb_pred": fb.pred, "fb_used": fb.n_used, "fb_img": fb.images,
-                "thresholds": sel.thresholds_[np.asarray(blist) - 1]}
+        st = int(inp["static_rank"][0])
+        # the training part's out-of-fold conclusions: what the risk control and the verdict calibration
+        # map are fitted on, exactly as train fits them on all trials
+        paths = oof_paths(sel, pred_in, inp["proba"], inp["static_rank"])
+        vc = fit_verdict_calibration(paths, y_loc, sel.thresholds_, {r: blist for r in CALIBRATED_RANKINGS})
+        followed = "static" if sel.context_free_ else "active"  # the ranking the verifier reports as (no IOV image)
+        raw = {"static_conf": proba_te[rows, st, pred_te[:, st]],
+               "active_conf": proba_te[rows, rank[:, 0], pred_te[rows, rank[:, 0]]], "fb_conf": fb.confidence}
+        out = {"iov": sel.iov_, "ocv": rank[:, 0], "static": st,
+               "active": pred_te[rows, rank[:, 0]], "fb_pred": fb.pred, "fb_used": fb.n_used, "fb_img": fb.images,
+               "thresholds": sel.thresholds_[np.asarray(blist) - 1],
+               # the verdicts' raw confidences (the calibrated probability of the decided class: static,
+               # active; the fallback's fused confidence) and the reported ones (this part's verdict
+               # calibration applied to them, as the verifier applies the bundle's), for the calibration entry
+               "mapped": {"static": vc.get("static", 1) is not None, "active": vc.get(followed, 1) is not None},
+               "raw": raw, "static_conf": vc.apply(raw["static_conf"], "static", 1),
+               "active_conf": vc.apply(raw["active_conf"], followed, 1),
+               "fb_conf": np.stack([vc.apply(raw["fb_conf"][i], followed, b) for i, b in enumerate(blist)])}
+        if risk_setup is not None:  # the success threshold fitted on this training part, scored on its test trials
+            out["risk"] = _fold_risk(sel, inp, paths, y_loc, Xi[te, sel.iov_], proba_te, pred_te, y_idx[te],
+                                     risk_modes, risk_setup)
+        return out
 
     results: list[dict[str, Any] | None] = [None] * F
     with threadpool_limits(limits=1, user_api="blas"):
@@ -450,6 +739,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
     fb_pred = np.empty((nb, R, m), dtype=np.intp)
     fb_used = np.empty((nb, R, m), dtype=np.intp)
     fb_img = np.empty((nb, R, m), dtype=np.intp)
+    conf = {"static": np.empty((R, m)), "active": np.empty((R, m)), "fallback": np.empty((nb, R, m))}
+    raw_conf = {"static": np.empty((R, m)), "active": np.empty((R, m)), "fallback": np.empty((nb, R, m))}
     iovs = np.empty(F, dtype=np.intp)
     thr = np.empty((F, nb))
     for f, (_, te) in enumerate(outer):
@@ -461,6 +752,10 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         fb_pred[:, r, te] = res["fb_pred"]
         fb_used[:, r, te] = res["fb_used"]
         fb_img[:, r, te] = res["fb_img"]
+        conf["static"][r, te], conf["active"][r, te] = res["static_conf"], res["active_conf"]
+        conf["fallback"][:, r, te] = res["fb_conf"]
+        raw_conf["static"][r, te], raw_conf["active"][r, te] = res["raw"]["static_conf"], res["raw"]["active_conf"]
+        raw_conf["fallback"][:, r, te] = res["raw"]["fb_conf"]
         iovs[f] = res["iov"]
         thr[f] = res["thresholds"]
 
@@ -492,7 +787,6 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
             raise DataError("static_result", f"has {len(sr)} static repeat accuracies, the splits have {R} repeats",
                             "pass an evaluate_static result on the same splits")
         static_side = [float(v) for v in sr]
-    cap = n if mode_max_budget is None else int(mode_max_budget)
     mode = select_mode(static_side, a_rep, {b: fb[b][2] for b in blist if 2 <= b <= cap}, margin=mode_margin,
                        z=mode_z)
 
@@ -532,7 +826,16 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         "correctness_from": "out-of-bag forest outputs" if forest else "inner cross-validation",
         "selector": {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.get_params().items()},
         "iov_features_separate": X_iov is not None,
+        "calibration": held_out_calibration(
+            y_idx, (conf["static"], static_pred), (conf["active"], active_pred),
+            {b: (conf["fallback"][i], fb_pred[i]) for i, b in enumerate(blist)}, mode=mode, cap=cap, forest=forest,
+            raw={"static": raw_conf["static"], "active": raw_conf["active"],
+                 "fallback": {b: raw_conf["fallback"][i] for i, b in enumerate(blist)}},
+            mapped={"static": any(r["mapped"]["static"] for r in results if r is not None),
+                    **dict.fromkeys(("active", "fallback"), any(r["mapped"]["active"] for r in results if r is not None))}),
     }
+    if risk_setup is not None:
+        result["risk"] = _risk_section([r["risk"] for r in results if r is not None], risk_modes, risk_setup)
     if return_model:
         result["_model"] = (full, full_info)
     gen = [g for g in views if g in set(generic_views)]
@@ -545,5 +848,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
             "vp": vp, "ocv": ocv, "active_pred": active_pred, "static_pred": static_pred,
             "fallback_pred": {b: fb_pred[i] for i, b in enumerate(blist)},
             "views_used": {b: fb_used[i] for i, b in enumerate(blist)},
-            "images": {b: fb_img[i] for i, b in enumerate(blist)}, "iov_per_fold": iovs}
+            "images": {b: fb_img[i] for i, b in enumerate(blist)}, "iov_per_fold": iovs,
+            "confidence": {"static": conf["static"], "active": conf["active"],
+                           "fallback": {b: conf["fallback"][i] for i, b in enumerate(blist)}},
+            "raw_confidence": {"static": raw_conf["static"], "active": raw_conf["active"],
+                               "fallback": {b: raw_conf["fallback"][i] for i, b in enumerate(blist)}}}
     return result

@@ -30,10 +30,12 @@ def build_report(results: Mapping[str, Mapping[str, Any]], *, trials: int, class
         protocol: ``{"folds": k, "repeats": R, "seed": s}`` (more keys are kept).
         features: feature kind (e.g. ``"pooled"``), stored under ``"features"`` if given.
         active: {detector name: :func:`evaluate_active` result} on the same splits, stored under
-            ``"active"`` (private ``_`` keys dropped).
+            ``"active"`` (private ``_`` keys dropped), its ``calibration`` entries under
+            ``"calibration"`` {detector name: entry}.
 
     Returns:
-        ``{"schema", "trials", "classes", "views", "protocol", "detectors"[, "features"][, "active"]}``.
+        ``{"schema", "trials", "classes", "views", "protocol", "detectors"[, "features"][, "active"]
+        [, "calibration"]}``.
 
     Raises:
         DataError: a result lacks a required key or names other views.
@@ -64,6 +66,9 @@ def build_report(results: Mapping[str, Mapping[str, Any]], *, trials: int, class
                        if k not in r]
             if missing:
                 raise DataError(f"report: active {name}", f"result lacks {missing}", "pass evaluate_active results")
-        report["active"] = {str(k): {kk: vv for kk, vv in r.items() if not kk.startswith("_")}
+        report["active"] = {str(k): {kk: vv for kk, vv in r.items() if not kk.startswith("_") and kk != "calibration"}
                             for k, r in active.items()}
+        calibration = {str(k): r["calibration"] for k, r in active.items() if "calibration" in r}
+        if calibration:
+            report["calibration"] = calibration
     return report

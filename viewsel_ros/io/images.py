@@ -340,3 +340,19 @@ def encode_compressed(rgb: np.ndarray, fmt: str = "jpeg", quality: int = 90) -> 
     if not ok:  # pragma: no cover - cv2 fails only on impossible input
         raise ImageError("encode_compressed", f"cv2 could not encode a {rgb.shape} image as {kind}", "")
     return f"rgb8; {kind} compressed bgr8", enc.reshape(-1)
+
+
+def resize_to(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``image`` resized to ``width`` x ``height`` (returned as is when it has that size).
+
+    The one size rule of a view: training resizes every image of a view to the size of that view's
+    first image (:class:`viewsel_ros.io.bags.TrialReader`), and the verifier resizes a live image to
+    the size the view was trained on (:class:`viewsel_ros.runtime.model.VerifierModel`), both with
+    this function: ``cv2.INTER_AREA`` when shrinking (fewer pixels), ``cv2.INTER_LINEAR`` when
+    enlarging. The aspect ratio is not kept (a roi keeps its meaning in pixels of the trained size).
+    """
+    height, width = int(height), int(width)
+    if image.shape[0] == height and image.shape[1] == width:
+        return image
+    shrink = image.shape[0] * image.shape[1] > height * width
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)

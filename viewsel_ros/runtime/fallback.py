@@ -12,11 +12,20 @@ whereas the mean (``"mean"``, the linear opinion pool) would dilute a confident 
 ``1/k`` and make every extra view look like lost confidence; the clip keeps one over-confident,
 wrongly calibrated detector from vetoing all others (its log-odds are capped at about 6.9).
 
+**The success gate** (optional: a success class index and a success threshold λ, from
+:mod:`viewsel_ros.learn.risk`): a conclusion of the success class only counts as confident when its
+confidence reaches ``max(threshold, λ)`` (other classes stop at ``threshold`` as before), so a
+doubtful "success" takes the next-ranked view; when the budget is spent on a success conclusion
+below λ the result is *uncertain* (:func:`gated`): it may not be reported as success. Without a
+gate (``success_threshold=None``) the rule is exactly the one above.
+
 Three entry points, one rule: :func:`fallback_predict` (batched, what the nested evaluation
 scores), :func:`fallback_step` (one decision after each live view, what the verifier runs), and
 :func:`fallback_path` + :func:`views_used` (every threshold at once, how the active selector
-chooses its thresholds). ``test/test_one_rule.py`` runs the live coroutine and the evaluation's
-scoring on the same held-out trials and checks they agree view for view.
+chooses its thresholds and :mod:`viewsel_ros.learn.risk` its success thresholds); all three stop
+and gate through :func:`views_used` and :func:`gated`. ``test/test_one_rule.py`` runs the live
+coroutine and the evaluation's scoring on the same held-out trials, with and without a gate, and
+checks they agree view for view.
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ __all__ = [
     "fallback_predict",
     "fallback_step",
     "fuse_probas",
+    "gated",
     "views_used",
 ]
 
@@ -94,12 +104,15 @@ class FallbackStep:
     Attributes:
         pred: class index. confidence: its confidence. proba: (k,) probabilities.
         stop: True: report ``pred``; False: take the next ranked view.
+        uncertain: the conclusion is the success class below the success threshold (:func:`gated`):
+            if no further view is taken it may not be reported as success (always False without a gate).
     """
 
     pred: int
     confidence: float
     proba: np.ndarray
     stop: bool
+    uncertain: bool = False
 
 
 @dataclass(frozen=True)
@@ -109,6 +122,8 @@ class FallbackResult:
     Attributes:
         pred: (T,) class index. confidence: (T,). proba: (T, k). n_used: (T,) views used (>= 1).
         views: (T, budget) the ranked views considered, -1 beyond ``n_used``.
+        uncertain: (T,) bool: the budget was spent on a success conclusion below the success
+            threshold (:func:`gated`; all False without a gate).
     """
 
     pred: np.ndarray
@@ -116,6 +131,7 @@ class FallbackResult:
     proba: np.ndarray
     n_used: np.ndarray
     views: np.ndarray
+    uncertain: np.ndarray
 
 
 def _as_batch(rank: Any, probas_per_view: Any, preds_per_view: Any) -> tuple[np.ndarray, np.ndarray,
@@ -179,18 +195,56 @@ def fallback_path(rank: Any, probas_per_view: Any, preds_per_view: Any = None, f
     return FallbackPath(pred=pred, confidence=conf, proba=fused)
 
 
-def views_used(confidence: np.ndarray, threshold: Any, budget: int) -> np.ndarray:
+def _check_gate(success: Any, success_threshold: Any, k: int | None = None) -> bool:
+    """True when a success gate is on; validates it."""
+    if success_threshold is None:
+        return False
+    if isinstance(success, bool) or not isinstance(success, (int, np.integer)) or success < 0 or \
+            (k is not None and success >= k):
+        raise DataError("fallback", f"a success threshold needs the success class index, got {success!r}",
+                        f"pass success= the index of the success class (0..{'k-1' if k is None else k - 1})")
+    lam = np.asarray(success_threshold, dtype=np.float64)
+    if not np.isfinite(lam).all() or (lam < 0).any():
+        raise DataError("fallback", f"success threshold must be a number >= 0, got {success_threshold!r}",
+                        "pass a probability (e.g. 0.93) or None for no gate")
+    return True
+
+
+def gated(pred: Any, confidence: Any, success: int | None, success_threshold: Any) -> np.ndarray:
+    """The success gate: True where a conclusion is the success class with a confidence below the
+    success threshold λ (it does not count as confident, and is *uncertain* once the budget is spent).
+
+    Args:
+        pred, confidence: (..., J) conclusions after 1..J views (or any matching shape).
+        success: index of the success class (ignored without a threshold).
+        success_threshold: λ, a scalar or an array broadcasting against the leading dims
+            (``...``); ``None``: no gate (all False).
+    """
+    p = np.asarray(pred)
+    if not _check_gate(success, success_threshold):
+        return np.zeros(p.shape, dtype=bool)
+    lam = np.asarray(success_threshold, dtype=np.float64)
+    lam = lam.reshape(lam.shape + (1,) * max(0, p.ndim - lam.ndim)) if lam.ndim else lam
+    return (p == int(success)) & (np.asarray(confidence, dtype=np.float64) < lam)
+
+
+def views_used(confidence: np.ndarray, threshold: Any, budget: int, *, pred: Any = None, success: int | None = None,
+               success_threshold: Any = None) -> np.ndarray:
     """The stopping rule: how many ranked views the fallback takes.
 
-    The first ``j <= budget`` whose confidence reaches the threshold, else ``budget``. On a path
-    still being taken (fewer than ``budget`` conclusions, none of them confident) the answer is
-    ``J + 1``: take another view. Every caller (the evaluation's scores, the choice of thresholds,
-    the live verification) decides through this function.
+    The first ``j <= budget`` whose confidence reaches the threshold (and, with a success gate,
+    is not a success conclusion below the success threshold: :func:`gated`), else ``budget``. On a
+    path still being taken (fewer than ``budget`` conclusions, none of them confident) the answer
+    is ``J + 1``: take another view. Every caller (the evaluation's scores, the choice of
+    thresholds, the live verification) decides through this function.
 
     Args:
         confidence: (..., J) confidence after 1..J views (J >= 1).
         threshold: the threshold, a scalar or an array broadcasting against the leading dims.
         budget: the most views to use (>= 1).
+        pred: (..., J) the class after 1..J views (needed with a success gate).
+        success: index of the success class (with ``success_threshold``).
+        success_threshold: λ, a scalar or an array broadcasting against the leading dims; ``None``: no gate.
 
     Returns:
         int array of the leading shape.
@@ -198,13 +252,19 @@ def views_used(confidence: np.ndarray, threshold: Any, budget: int) -> np.ndarra
     conf = np.asarray(confidence, dtype=np.float64)[..., :budget]
     J = conf.shape[-1]
     stop = conf >= np.asarray(threshold, dtype=np.float64)[..., None]
+    if success_threshold is not None:
+        if pred is None:
+            raise DataError("fallback", "a success threshold needs the conclusions' classes",
+                            "pass pred= the class after each view")
+        stop = stop & ~gated(np.asarray(pred)[..., :budget], conf, success, success_threshold)
     if J >= budget:
         stop[..., budget - 1] = True
     return np.where(stop.any(axis=-1), np.argmax(stop, axis=-1) + 1, J + 1)
 
 
 def fallback_predict(rank: Any, probas_per_view: Any, threshold: float, budget: int, *,
-                     preds_per_view: Any = None, fusion: str = "logsum") -> FallbackResult:
+                     preds_per_view: Any = None, fusion: str = "logsum", success: int | None = None,
+                     success_threshold: float | None = None) -> FallbackResult:
     """Sequential fallback: ranked views until the confidence reaches ``threshold`` or ``budget``.
 
     What the evaluation scores for a chosen threshold and budget (:func:`viewsel_ros.evaluate.active.fallback_outcomes`).
@@ -216,31 +276,36 @@ def fallback_predict(rank: Any, probas_per_view: Any, threshold: float, budget: 
         budget: the most views to use (1..n).
         preds_per_view: each view's decided class index (see :func:`fallback_path`).
         fusion: ``"logsum"`` or ``"mean"`` (see module doc).
+        success, success_threshold: the success gate (see the module doc; ``None``: no gate).
 
     Returns:
         A :class:`FallbackResult` (batched: T rows, T = 1 for one trial).
 
     Raises:
-        DataError: shapes do not match, budget outside 1..n, unknown fusion.
+        DataError: shapes do not match, budget outside 1..n, unknown fusion, a bad gate.
     """
     path = fallback_path(rank, probas_per_view, preds_per_view, fusion)
+    _check_gate(success, success_threshold, path.proba.shape[-1])
     T, n = path.pred.shape
     if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or not 1 <= budget <= n:
         raise DataError("fallback", f"budget must be an integer in 1..{n}, got {budget!r}",
                         f"use 1 (no fallback) up to {n} (every view)")
     if not np.isfinite(float(threshold)):
         raise DataError("fallback", f"threshold must be a finite number, got {threshold!r}", "use e.g. 0.9")
-    used = views_used(path.confidence, np.full(T, float(threshold)), int(budget))
+    used = views_used(path.confidence, np.full(T, float(threshold)), int(budget), pred=path.pred, success=success,
+                      success_threshold=success_threshold)
     j = used - 1
     t = np.arange(T)
     r = np.asarray(rank, dtype=np.intp).reshape(T, n)
     views = np.where(np.arange(int(budget))[None, :] < used[:, None], r[:, :int(budget)], -1)
-    return FallbackResult(pred=path.pred[t, j], confidence=path.confidence[t, j], proba=path.proba[t, j],
-                          n_used=used, views=views)
+    pred, conf = path.pred[t, j], path.confidence[t, j]
+    return FallbackResult(pred=pred, confidence=conf, proba=path.proba[t, j], n_used=used, views=views,
+                          uncertain=gated(pred, conf, success, success_threshold))
 
 
 def fallback_step(probas_taken: Any, threshold: float, budget: int, *, first_pred: int | None = None,
-                  fusion: str = "logsum") -> FallbackStep:
+                  fusion: str = "logsum", success: int | None = None,
+                  success_threshold: float | None = None) -> FallbackStep:
     """One decision of the sequential fallback at run time, after taking ``j`` views.
 
     The live verification (:func:`viewsel_ros.runtime.verify.verify`, through
@@ -254,9 +319,11 @@ def fallback_step(probas_taken: Any, threshold: float, budget: int, *, first_pre
         budget: the most views to use.
         first_pred: the first view's decided class index (its margin); ``None``: argmax of its probabilities.
         fusion: ``"logsum"`` or ``"mean"``.
+        success, success_threshold: the success gate (see the module doc; ``None``: no gate).
 
     Returns:
-        A :class:`FallbackStep`: the conclusion after the ``j`` views and whether to stop.
+        A :class:`FallbackStep`: the conclusion after the ``j`` views, whether to stop, and
+        whether it is uncertain (a success conclusion below the success threshold).
     """
     P = np.asarray(probas_taken, dtype=np.float64)
     if P.ndim != 2 or P.shape[0] < 1:
@@ -264,6 +331,9 @@ def fallback_step(probas_taken: Any, threshold: float, budget: int, *, first_pre
     j = P.shape[0]
     preds = None if first_pred is None else np.full(j, int(first_pred))
     path = fallback_path(np.arange(j), P, preds, fusion)
-    used = int(views_used(path.confidence, np.full(1, float(threshold)), max(1, int(budget)))[0])
-    return FallbackStep(pred=int(path.pred[0, -1]), confidence=float(path.confidence[0, -1]),
-                        proba=path.proba[0, -1].copy(), stop=used <= j)
+    _check_gate(success, success_threshold, P.shape[1])
+    used = int(views_used(path.confidence, np.full(1, float(threshold)), max(1, int(budget)), pred=path.pred,
+                          success=success, success_threshold=success_threshold)[0])
+    pred, conf = int(path.pred[0, -1]), float(path.confidence[0, -1])
+    return FallbackStep(pred=pred, confidence=conf, proba=path.proba[0, -1].copy(), stop=used <= j,
+                        uncertain=bool(gated(pred, conf, success, success_threshold)))

@@ -4,23 +4,28 @@
 :func:`viewsel_ros.bundle.load_model`): ``rank_views(iov_image)`` orders the views,
 ``classify(view, image)`` is one view's detector, ``fuse`` combines several views' outcomes with
 the one fallback rule (:mod:`viewsel_ros.runtime.fallback`), ``heatmap`` explains a forest's
-verdict. Needs only numpy, OpenCV and onnxruntime.
+verdict, ``novelty(view, image)`` says how unlike the view's training images an image is
+(:mod:`viewsel_ros.runtime.novelty`), ``verdict_confidence`` is the confidence a verdict reports
+(:mod:`viewsel_ros.runtime.verdict_calibration`). Needs only numpy, OpenCV and onnxruntime.
 """
 
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from viewsel_ros.errors import BundleError
+from viewsel_ros.io.images import resize_to
 from viewsel_ros.runtime.active import ActiveRuntime
 from viewsel_ros.runtime.fallback import fallback_step
 from viewsel_ros.runtime.forest import ForestRuntime
 from viewsel_ros.runtime.linear import LinearDetectorRuntime, decisions_to_index
+from viewsel_ros.runtime.novelty import NOVELTY_KIND, NoveltyScorer
+from viewsel_ros.runtime.verdict_calibration import RANKINGS, VerdictCalibration
 from viewsel_ros.vision.alignment import ViewAlignment
 from viewsel_ros.vision.backbone import Backbone, get_spec
 from viewsel_ros.vision.features import FeatureExtractor
@@ -29,7 +34,11 @@ from viewsel_ros.vision.overlay import backbone_box, overlay
 if TYPE_CHECKING:
     from viewsel_ros.bundle import Bundle
 
-__all__ = ["Outcome", "RankedView", "VerifierModel"]
+__all__ = ["NEVER", "Outcome", "RankedView", "SuccessGate", "VerifierModel"]
+
+#: The success threshold of a gate that is on but has no certified threshold: above any confidence,
+#: so no conclusion is called success (the miss rate is then 0, trivially within any bound).
+NEVER = 2.0
 
 
 @dataclass(frozen=True)
@@ -42,12 +51,36 @@ class Outcome:
     probabilities: dict[str, float]
     #: a problem the verdict should carry (e.g. the live image did not align); "" when none
     warning: str = ""
+    #: (a conclusion) the success class with a confidence below the success threshold: if no
+    #: further view is taken it may not be reported as success (:func:`~viewsel_ros.runtime.fallback.gated`)
+    uncertain: bool = False
 
 
 @dataclass(frozen=True)
 class RankedView:
     view: str
     score: float
+
+
+@dataclass(frozen=True)
+class SuccessGate:
+    """The success threshold a verification uses (:meth:`VerifierModel.success_gate`).
+
+    Attributes:
+        max_miss_rate: the miss rate asked for (0: off).
+        level: the certified miss rate whose threshold is used (<= ``max_miss_rate``; 0 when none).
+        threshold: λ (None: off; :data:`NEVER` when on without a certified threshold).
+        reason: why no certified threshold applies ("" when one does or the gate is off).
+    """
+
+    max_miss_rate: float
+    level: float
+    threshold: float | None
+    reason: str = ""
+
+    @property
+    def on(self) -> bool:
+        return self.threshold is not None
 
 
 class VerifierModel:
@@ -72,7 +105,10 @@ class VerifierModel:
         b = self.bundle
         self.backbone = Backbone(get_spec(b.backbone["name"]), threads=threads)
         self.iov_kind = str(b.selection.get("iov_features", b.feature_kind))
-        kinds = tuple(dict.fromkeys([b.feature_kind, self.iov_kind]))
+        #: per view the novelty scorer (empty: the bundle has none and the check is skipped)
+        self._novelty = {v: NoveltyScorer.from_arrays(a, where=f"novelty/{v}") for v, a in b.novelty.items()}
+        # the novelty scorers read the pyramid: the same map as the detectors', pooled a little further
+        kinds = tuple(dict.fromkeys([b.feature_kind, self.iov_kind] + ([NOVELTY_KIND] if self._novelty else [])))
         self.extractor = FeatureExtractor(self.backbone, kinds=kinds)
         self.detector_type = str(b.detector["type"])
         runtime = ForestRuntime if self.detector_type == "forest" else LinearDetectorRuntime
@@ -81,7 +117,15 @@ class VerifierModel:
         self._active = ActiveRuntime.from_arrays(b.active) if b.active else None
         self._rois = {v.name: v.roi for v in b.views.views}
         self._names = b.views.names
+        #: per view the (height, width) its images had in training; a live image of another size is
+        #: resized to it (older bundles without ``training.image_sizes``: aligned views only)
+        self.trained_sizes = _trained_sizes(b, self._align)
         self.fusion = self._active.fusion if self._active is not None else "logsum"
+        vc = b.selection.get("verdict_calibration")
+        #: the verdict calibration maps (manifest ``selection.verdict_calibration``), None for a bundle
+        #: without them (it reports raw confidences): :meth:`verdict_confidence`
+        self.verdict_calibration = None if vc is None else VerdictCalibration.from_manifest(
+            vc, len(self._names), "manifest.yaml: selection.verdict_calibration")
         self._last: tuple[tuple, dict[str, np.ndarray], np.ndarray, str] | None = None
         #: the alignment warning of the IOV image of the last :meth:`rank_views` ("" when none)
         self.last_rank_warning = ""
@@ -122,12 +166,99 @@ class VerifierModel:
         return float(self.bundle.selection.get("fallback_threshold", 1.0))
 
     @property
+    def risk(self) -> dict[str, Any]:
+        """The manifest's ``selection.risk`` (``viewsel train --max-miss-rate``), or {} when none."""
+        return dict(self.bundle.selection.get("risk") or {})
+
+    @property
+    def max_miss_rate(self) -> float:
+        """The bundle's miss rate when ``train`` certified it for the bundle's own mode and budget, else 0 (off)."""
+        r = self.risk
+        return float(r["max_miss_rate"]) if r.get("certified") else 0.0
+
+    def risk_levels(self, mode: str, budget: int) -> dict[float, float]:
+        """``{miss rate: success threshold}`` certified for the ``active`` or ``static`` ranking at ``budget``."""
+        out = {}
+        for a, table in (self.risk.get("levels") or {}).items():
+            lam = (table.get(mode) or {}).get(str(int(budget)))
+            if lam is not None:
+                out[float(a)] = float(lam)
+        return dict(sorted(out.items()))
+
+    def success_gate(self, mode: str, budget: int, max_miss_rate: float | None = None) -> SuccessGate:
+        """The success threshold for a verification along the ``mode`` ranking with ``budget`` views.
+
+        ``max_miss_rate``: None = the bundle's (:attr:`max_miss_rate`), 0 = off. The threshold of
+        the largest certified miss rate at or below it is used (a bound certified for a smaller
+        miss rate holds for a larger one); without one the gate stays on with :data:`NEVER` and
+        ``reason`` says why (nothing is then called success).
+        """
+        alpha = self.max_miss_rate if max_miss_rate is None else float(max_miss_rate)
+        if alpha <= 0.0:
+            return SuccessGate(0.0, 0.0, None)
+        levels = {a: lam for a, lam in self.risk_levels(mode, budget).items() if a <= alpha + 1e-12}
+        if levels:
+            a = max(levels)
+            return SuccessGate(alpha, a, levels[a])
+        have = self.risk_levels(mode, budget)
+        certified = (f"certified there: {', '.join(f'{a:g}' for a in have)}" if have
+                     else "none certified there")
+        delta = self.risk.get("delta")
+        return SuccessGate(alpha, 0.0, NEVER,
+                           f"the bundle certified no success threshold for max_miss_rate {alpha:g} on the {mode} "
+                           f"ranking with {int(budget)} view(s) ({certified}"
+                           + (f"; delta {delta:g}" if delta is not None else "") + ")")
+
+    def verdict_confidence(self, raw: float, mode: str, budget: int) -> float:
+        """The confidence a verdict reports: its raw confidence (the one fallback rule's, what every
+        threshold decides on) through the bundle's verdict calibration map of the ranking followed
+        (``mode``: ``active`` or ``static``) and the budget (``max_views``, at most the number of
+        views): ``sigmoid(a · logit(raw) + b)`` with ``a >= 0``, monotone
+        (:mod:`viewsel_ros.runtime.verdict_calibration`). ``raw`` itself for a bundle without the map
+        (older or static-only bundles) or a ranking and budget it has none for.
+
+        Raises:
+            BundleError: ``mode`` is not a ranking.
+        """
+        if mode not in RANKINGS:
+            raise BundleError("verdict_confidence", f"mode must be one of {RANKINGS} (the ranking followed), got "
+                              f"{mode!r}", "pass the verdict's mode")
+        if self.verdict_calibration is None:
+            return float(raw)
+        return self.verdict_calibration.confidence(raw, mode, min(max(1, int(budget)), len(self._names)))
+
+    @property
     def views(self) -> list[str]:
         return list(self._names)
 
     def pose(self, view: str):
         """The view's pose in the bundle's frame (None when unknown)."""
         return self.bundle.views.view(view).pose
+
+    @property
+    def has_novelty(self) -> bool:
+        """True when the bundle scores the novelty of every view's images (:meth:`novelty`)."""
+        return bool(self._novelty)
+
+    def novelty(self, view: str, image: np.ndarray) -> tuple[float, float]:
+        """How unlike ``view``'s training images ``image`` is: ``(score, threshold)``; above the
+        threshold the image is unfamiliar (:mod:`viewsel_ros.runtime.novelty`: about 1 for a typical
+        training image). Reuses the features of the image's other uses (one CNN pass per image).
+
+        Raises:
+            BundleError: the bundle has no novelty scorers (``has_novelty`` is False), or an unknown view.
+        """
+        if not self._novelty:
+            raise BundleError("novelty", "this bundle has no novelty scorers",
+                              "retrain with this version of `viewsel train` (or skip the check)")
+        feats = self._prepared(view, image)[0]
+        scorer = self._novelty[view]
+        return float(scorer.score_samples(feats[NOVELTY_KIND])[0]), float(scorer.threshold_)
+
+    def novelty_threshold(self, view: str) -> float | None:
+        """``view``'s novelty threshold (None when the bundle has no novelty scorers)."""
+        scorer = self._novelty.get(view)
+        return None if scorer is None else float(scorer.threshold_)
 
     @property
     def has_heatmaps(self) -> bool:
@@ -145,13 +276,20 @@ class VerifierModel:
         key = (view, id(image), image.shape, zlib.crc32(np.ascontiguousarray(image[::7, ::7]).data))
         if self._last is not None and self._last[0] == key:
             return self._last[1], self._last[2], self._last[3]
-        warning = ""
+        warnings = []
         seen = image
+        size = self.trained_sizes.get(view)
+        if size is not None and image.ndim == 3 and image.shape[:2] != size:
+            # as training did with a view's images of another size (io.images.resize_to)
+            seen = resize_to(image, *size)
+            warnings.append(f"{view}: image {image.shape[1]}x{image.shape[0]} differs from the trained size "
+                            f"{size[1]}x{size[0]}; resized to it, as training does")
         if view in self._align:
-            al = self._align[view].align(image)
+            al = self._align[view].align(seen)
             seen = al.image
             if not al.ok:
-                warning = f"{view}: the image was not aligned to the training reference ({al.reason})"
+                warnings.append(f"{view}: the image was not aligned to the training reference ({al.reason})")
+        warning = "; ".join(warnings)
         roi = self._rois[view]
         out = self.extractor.extract([seen], rois=[roi])
         if roi is not None:
@@ -161,7 +299,8 @@ class VerifierModel:
         return out, seen, warning
 
     def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
-        """The (D,) feature vector of ``image`` as seen by ``view`` (aligned when the model
+        """The (D,) feature vector of ``image`` as seen by ``view`` (resized to the view's trained
+        size when it differs — the returned outcomes carry a warning then —, aligned when the model
         aligns that view, then its roi applied)."""
         return self._prepared(view, image)[0][kind or self.bundle.feature_kind][0]
 
@@ -225,28 +364,59 @@ class VerifierModel:
         scores = self.bundle.selection.get("scores", {})
         return [RankedView(v, float(scores.get(v, 0.0))) for v in self.bundle.selection["ranking"]]
 
-    def conclude(self, outcomes: list[Outcome], threshold: float, budget: int) -> tuple[Outcome, bool]:
+    def conclude(self, outcomes: list[Outcome], threshold: float, budget: int,
+                 success_threshold: float | None = None) -> tuple[Outcome, bool]:
         """The fallback's conclusion after the views classified so far, and whether to stop.
 
         The one fallback rule (:func:`viewsel_ros.runtime.fallback.fallback_step`, with the
         model's fusion): one view gives its own outcome; several are fused. ``stop`` is True once
-        the confidence reaches ``threshold`` or ``budget`` views were used.
+        the confidence reaches ``threshold`` or ``budget`` views were used. With
+        ``success_threshold`` λ (the bundle's, from :meth:`success_gate`) a success conclusion
+        only stops with a confidence >= max(threshold, λ), and the returned outcome's
+        ``uncertain`` says it is a success below λ.
         """
         if not outcomes:
             raise BundleError("fallback", "no outcome to conclude from", "classify at least one view first")
         classes = sorted(outcomes[0].probabilities)
         probas = np.array([[o.probabilities[c] for c in classes] for o in outcomes])
+        gate = {} if success_threshold is None else {"success": classes.index(self.success_class),
+                                                     "success_threshold": float(success_threshold)}
         step = fallback_step(probas, threshold, budget, first_pred=classes.index(outcomes[0].outcome),
-                             fusion=self.fusion)
+                             fusion=self.fusion, **gate)
         if len(outcomes) == 1:
-            return outcomes[0], step.stop
+            return (replace(outcomes[0], uncertain=True) if step.uncertain else outcomes[0]), step.stop
         k = step.pred
         fused = Outcome(view="+".join(o.view for o in outcomes), outcome=classes[k], confidence=step.confidence,
                         probabilities={c: float(v) for c, v in zip(classes, step.proba)},
-                        warning="; ".join(o.warning for o in outcomes if o.warning))
+                        warning="; ".join(o.warning for o in outcomes if o.warning), uncertain=step.uncertain)
         return fused, step.stop
 
     def fuse(self, outcomes: list[Outcome]) -> Outcome:
         """Fuse several views' calibrated probabilities (the model's fusion rule; default the
         product rule, a sum of clipped log-probabilities). One view: its own outcome."""
         return self.conclude(outcomes, threshold=1.0, budget=len(outcomes))[0]
+
+
+def _trained_sizes(bundle: Bundle, alignments: dict[str, ViewAlignment]) -> dict[str, tuple[int, int]]:
+    """``{view: (height, width)}`` from the manifest's ``training.image_sizes`` (``{view: [width,
+    height]}``, written by ``train``); for a bundle without it, the aligned views' reference size.
+
+    Raises:
+        BundleError: an entry is not two positive integers or names no view of the model.
+    """
+    out = {v: al.image_shape for v, al in alignments.items()}
+    given = (bundle.training or {}).get("image_sizes")
+    if given is None:
+        return out
+    where = "manifest.yaml: training.image_sizes"
+    if not isinstance(given, dict):
+        raise BundleError(where, f"must map views to [width, height], got {given!r}", "retrain with `viewsel train`")
+    names = set(bundle.views.names)
+    for view, wh in given.items():
+        ok = (isinstance(wh, (list, tuple)) and len(wh) == 2
+              and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in wh))
+        if view not in names or not ok:
+            raise BundleError(f"{where}.{view}", f"must be [width, height] in pixels of a view of the model, "
+                              f"got {wh!r}", "retrain with `viewsel train`")
+        out[str(view)] = (int(wh[1]), int(wh[0]))
+    return out

@@ -15,6 +15,13 @@
 
 Nothing is written at these paths unless the whole run succeeds, and nothing is overwritten.
 
+Shifted trials (``shift=``, ``viewsel simulate --shift camera_bump|dark|overexposed|lens_covered|new_object``):
+the same trials rendered under a distribution shift (:data:`viewsel_ros.sim.scene.SHIFTS`: a bumped
+camera, lights off or saturated, a covered lens, an unseen object in front of the detail), to check
+that the verifier's novelty score flags what training never showed. The shift draws from its own
+random streams, so trial ``i`` of a shifted bag is trial ``i`` of the normal bag with the same seed
+(same physics and label) plus the shift; the ground truth records the shift and what it did per trial.
+
 Labels come from the physics. With ``balance=True`` (default) the generator steers the classes
 towards 50/50: each trial *aims* at the class that is behind so far (the scene's ``intent``); the
 recorded label is still the simulated outcome, so the counts are close to, not exactly, balanced.
@@ -41,7 +48,7 @@ from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.errors import BagError, ConfigError, ViewselError
 from viewsel_ros.fsutil import atomic_write
 from viewsel_ros.progress import Progress
-from viewsel_ros.sim.scene import MujocoScene
+from viewsel_ros.sim.scene import MujocoScene, check_shift
 from viewsel_ros.sim.scenes import SCENE_NAMES, make_scene
 
 #: Image formats :func:`generate` writes.
@@ -85,6 +92,8 @@ class GeneratedBag:
     render_s: float
     write_s: float
     seconds: float
+    #: the distribution shift the trials were rendered under (None: normal trials)
+    shift: str | None = None
 
     @property
     def trials(self) -> int:
@@ -94,7 +103,8 @@ class GeneratedBag:
         """One paragraph for the CLI."""
         n = max(self.trials, 1)
         counts = ", ".join(f"{k} {v}" for k, v in sorted(self.class_counts.items()))
-        return (f"{self.trials} trials of scene {self.scene!r} (seed {self.seed}) × {len(self.config.views)} views "
+        shift = f", shift {self.shift!r}" if self.shift else ""
+        return (f"{self.trials} trials of scene {self.scene!r} (seed {self.seed}{shift}) × {len(self.config.views)} views "
                 f"→ {self.bag}\n  classes: {counts}\n  views file: {self.views_file}\n  ground truth: "
                 f"{self.truth_file}\n  per trial: physics {self.physics_s / n:.3f} s, "
                 f"render {self.render_s / n:.3f} s, "
@@ -104,7 +114,7 @@ class GeneratedBag:
 def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int = 320, height: int = 240,
              image_format: str = "jpeg", progress: Progress | None = None, *, jpeg_quality: int = 75,
              balance: bool = True, scene_options: Mapping[str, Any] | None = None,
-             topic_prefix: str = "/viewsel") -> GeneratedBag:
+             topic_prefix: str = "/viewsel", shift: str | None = None) -> GeneratedBag:
     """Simulate ``trials`` trials of ``scene`` and write the bag, its views file and its ground truth.
 
     Args:
@@ -122,6 +132,8 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
             aims at success or failure with probability 1/2.
         scene_options: extra scene options (:func:`make_scene`), e.g. ``{"fine_classes": True}``.
         topic_prefix: image topics are ``<prefix>/<view>/image``.
+        shift: render the trials under a distribution shift (:data:`viewsel_ros.sim.scene.SHIFTS`;
+            None: normal trials); see the module docstring.
 
     Returns:
         A :class:`GeneratedBag`.
@@ -144,17 +156,22 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
         raise ConfigError("image_format", f"unknown image format {image_format!r}", f"use one of {list(IMAGE_FORMATS)}")
     if not 1 <= int(jpeg_quality) <= 100:
         raise ConfigError("jpeg_quality", f"must be 1..100, got {jpeg_quality!r}", "pass e.g. 90")
+    shift = check_shift(shift)
     out = Path(out)
     views_file, truth_file = sidecar_paths(out)
     for p in (out, views_file, truth_file):
         if p.exists() or p.is_symlink():
             raise BagError(str(p), "exists already; the generator never overwrites",
                            "choose a new --out or delete the old bag and its .views.yaml/.truth.yaml files")
-    sim = make_scene(scene, seed=seed, width=width, height=height, **dict(scene_options or {}))
+    options = dict(scene_options or {})
+    if shift is not None:
+        options["shift"] = shift
+    sim = make_scene(scene, seed=seed, width=width, height=height, **options)
     try:
         config = sim.views_config(topic_prefix=topic_prefix)
         states: list[Any] = []
         labels: list[str] = []
+        shifts: list[dict[str, Any]] = []
         physics_s = render_s = write_s = 0.0
         with ContractWriter(out, config, image_format=fmt, jpeg_quality=int(jpeg_quality)) as writer:
             for i in range(trials):
@@ -171,19 +188,22 @@ def generate(scene: str, trials: int, out: str | Path, seed: int = 0, width: int
                 write_s += t2 - t1
                 states.append(state)
                 labels.append(state.label)
+                shifts.append(dict(sim.shift_record))
+                if sim.shift == "new_object":  # how much of each view the object covers (for the benchmark)
+                    shifts[-1]["object_fraction"] = {n: round(f, 4) for n, f in sim.shift_object_fractions().items()}
                 if progress is not None:
                     progress(i + 1, trials, f"{trial_id} {state.label}")
         counts = dict(sorted(Counter(labels).items()))
         config.save(views_file)
         truth = _truth_document(sim, scene, seed, fmt, int(jpeg_quality), balance, out, views_file,
-                                states, counts, scene_options)
+                                states, counts, scene_options, shifts)
         atomic_write(truth_file, yaml.safe_dump(truth, sort_keys=False, width=120, default_flow_style=None))
     finally:
         sim.close()
     return GeneratedBag(bag=out, views_file=views_file, truth_file=truth_file, config=config, scene=sim.key,
                         seed=seed, labels=tuple(labels), class_counts=counts, states=tuple(states),
                         physics_s=physics_s, render_s=render_s, write_s=write_s,
-                        seconds=time.perf_counter() - t_start)
+                        seconds=time.perf_counter() - t_start, shift=shift)
 
 
 def balancing_intent(labels: list[str]) -> str | None:
@@ -197,21 +217,26 @@ def balancing_intent(labels: list[str]) -> str | None:
 
 def _truth_document(sim: MujocoScene, scene: str, seed: int, fmt: str, quality: int, balance: bool, out: Path,
                     views_file: Path, states: list[Any], counts: dict[str, int],
-                    scene_options: Mapping[str, Any] | None) -> dict[str, Any]:
+                    scene_options: Mapping[str, Any] | None, shifts: list[dict[str, Any]] | None = None
+                    ) -> dict[str, Any]:
     import mujoco
 
     options = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dict(scene_options or {}).items()
-               if k != "views"}
-    return {
+               if k not in ("views", "shift")}
+    shift = sim.shift
+    flag = f" --shift {shift}" if shift else ""
+    doc = {
         "scene": sim.key,
         "seed": seed,
         "trials": len(states),
         "generator": {"module": "viewsel_ros.sim.generate", "mujoco": mujoco.__version__, "balance": balance,
                       "scene_options": options,
-                      "command": f"viewsel simulate --scene {sim.key} --trials {len(states)} --out {out} --seed {seed}",
+                      "command": (f"viewsel simulate --scene {sim.key} --trials {len(states)} --out {out} "
+                                  f"--seed {seed}{flag}"),
                       "call": (f"generate({sim.key!r}, {len(states)}, {str(out)!r}, seed={seed}, width={sim.width}, "
                                f"height={sim.height}, image_format={fmt!r}, jpeg_quality={quality}, balance={balance}"
-                               + (f", scene_options={options!r}" if options else "") + ")")},
+                               + (f", scene_options={options!r}" if options else "")
+                               + (f", shift={shift!r}" if shift else "") + ")")},
         "image": {"width": sim.width, "height": sim.height, "format": fmt,
                   "jpeg_quality": quality if fmt == "jpeg" else None, "fovy_deg": sim.fovy,
                   "camera_jitter": {"position_std_mm": sim.jitter_mm, "angle_std_deg": sim.jitter_deg},
@@ -223,6 +248,14 @@ def _truth_document(sim: MujocoScene, scene: str, seed: int, fmt: str, quality: 
         "views": [v.to_dict() for v in sim.views],
         "trial_states": [{"trial": f"trial_{s.trial:04d}", **s.to_dict()} for s in states],
     }
+    if shift:
+        doc["shift"] = {"kind": shift, "note": "trial i is trial i of the unshifted bag of this seed plus the shift",
+                        **({"bump_axis_deg": {n: {"axis": [round(a, 4) for a in ax], "deg": round(d, 3)}
+                                              for n, (ax, d) in sim.bumps.items()}} if sim.bumps else {})}
+        for entry, rec in zip(doc["trial_states"], shifts or []):
+            if rec and shift != "camera_bump":  # the bumps are the same in every trial: recorded once above
+                entry["shift"] = rec
+    return doc
 
 
 def load_truth(path: str | Path) -> dict[str, Any]:
@@ -256,6 +289,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", default="jpeg", choices=IMAGE_FORMATS)
     p.add_argument("--jpeg-quality", type=int, default=75)
     p.add_argument("--fine-classes", action="store_true", help="insertion: label rim/tilted/failure separately")
+    p.add_argument("--shift", default=None, metavar="KIND",
+                   help="render the trials under a distribution shift, to test the novelty check: camera_bump "
+                        "(each camera turned 5-10 deg), dark (lights off), overexposed (lights saturated), "
+                        "lens_covered (black frames), new_object (an unseen object in front of the detail); "
+                        "trial i is trial i of the unshifted bag of the same seed plus the shift")
 
 
 def run_from_args(args: argparse.Namespace) -> GeneratedBag:
@@ -271,7 +309,7 @@ def run_from_args(args: argparse.Namespace) -> GeneratedBag:
     try:
         return generate(args.scene, args.trials, args.out, seed=args.seed, width=args.width, height=args.height,
                         image_format=args.format, progress=bar, jpeg_quality=args.jpeg_quality,
-                        scene_options=options)
+                        scene_options=options, shift=args.shift)
     finally:
         bar.close()
 

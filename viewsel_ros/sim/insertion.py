@@ -310,6 +310,15 @@ class InsertionScene(MujocoScene):
     def _light_centre(self) -> tuple[float, float, float]:
         return (0.1, 0.1, 0.0)
 
+    def shift_object_spot(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], float, float]:
+        """The ``new_object`` shift's capsule (36 mm thick, 116 mm tall) stands on the table top in the
+        line of sight of a random close view, 45-65 % of the way from the hole to that camera."""
+        close = [v for v in self.views if v.ring == "close"] or list(self.views)
+        cam = close[int(rng.integers(len(close)))].position
+        t = rng.uniform(0.45, 0.65)
+        radius, half_len = 0.018, 0.04
+        return (cam[0] * t, cam[1] * t, radius + half_len), radius, half_len
+
     # ------------------------------------------------------------------ trials
     def sample_intent(self, rng: np.random.Generator) -> str:
         return "success" if rng.random() < 0.5 else "failure"

@@ -21,6 +21,19 @@ Determinism
     Every random choice of trial ``i`` comes from :func:`~viewsel_ros.sim.geometry.trial_rng`, so a
     trial is the same whatever trials were run before it; MuJoCo's physics is deterministic for
     equal inputs, and so (on this machine) is its software rendering.
+
+Shifts (``shift=``, :data:`SHIFTS`)
+    A scene made with a shift renders what a deployed rig may see and training never showed, to
+    measure the verifier's novelty check: ``camera_bump`` (every view's camera turned by its own
+    fixed angle of 5-10° about a random axis, the same in every trial: a bumped camera stays
+    bumped), ``dark`` (the lights off: 2-6 % of their intensity, no ambient light), ``overexposed``
+    (the lights saturated: 6-12 times brighter, full ambient light, and the
+    camera over-exposed: the image times 2.5-4, clipped), ``lens_covered`` (a black
+    frame with the sensor's noise), ``new_object`` (an object of a shape and colour not in the
+    clutter set — a capsule in a pure hue — standing in front of the task's detail). The shift's
+    draws come from their own random streams, so trial ``i`` of a shifted scene is trial ``i`` of
+    the unshifted scene with the same seed (same physics, label, clutter and jitter) plus the shift;
+    a shift changes no physics (the new object is visual only).
 """
 
 from __future__ import annotations
@@ -38,7 +51,8 @@ import numpy as np
 
 from viewsel_ros.contract import Pose, ViewsConfig
 from viewsel_ros.errors import ConfigError
-from viewsel_ros.sim.geometry import DEFAULT_FOVY, ViewSpec, jitter_pose, pose_to_mujoco, trial_rng, views_config_for
+from viewsel_ros.sim.geometry import (DEFAULT_FOVY, ViewSpec, jitter_pose, pose_to_mujoco, quaternion_to_matrix,
+                                      rotation_matrix_to_quaternion, trial_rng, views_config_for)
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("EGL_PLATFORM", "surfaceless")
@@ -55,6 +69,11 @@ else:
 DEFAULT_SIZE = (320, 240)
 #: Largest image the offscreen buffer allows (set in every scene's XML).
 MAX_RENDER_SIZE = (1280, 960)
+#: Distribution shifts a scene can render (see the module docstring).
+SHIFTS: tuple[str, ...] = ("camera_bump", "dark", "overexposed", "lens_covered", "new_object")
+#: Colours of the ``new_object`` shift: pure hues (one channel 0), outside the clutter's colours (every channel >= 0.1).
+SHIFT_OBJECT_COLOURS: tuple[tuple[float, float, float], ...] = (
+    (1.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 0.5, 0.0), (0.4, 1.0, 0.0), (1.0, 0.0, 0.4))
 
 
 def require_mujoco(where: str = "viewsel_ros.sim") -> Any:
@@ -131,6 +150,7 @@ class MujocoScene:
         fovy: vertical field of view of every camera (degrees).
         jitter_mm, jitter_deg: per-trial camera-pose jitter (std of position per axis, of rotation).
         noise_std: range of the per-trial std of additive Gaussian pixel noise (grey levels).
+        shift: a distribution shift to render (:data:`SHIFTS`; None: the normal scene).
 
     Raises:
         ConfigError: MuJoCo is missing, or an invalid size or option.
@@ -142,9 +162,10 @@ class MujocoScene:
     def __init__(self, *, seed: int = 0, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
                  views: Sequence[ViewSpec] | None = None, fovy: float = DEFAULT_FOVY,
                  jitter_mm: float = 3.0, jitter_deg: float = 0.6,
-                 noise_std: tuple[float, float] = (2.0, 5.0)) -> None:
+                 noise_std: tuple[float, float] = (2.0, 5.0), shift: str | None = None) -> None:
         mj = require_mujoco(f"scene {self.key!r}")
         _check_size(width, height, f"scene {self.key!r}")
+        self.shift = check_shift(shift)
         self.seed = int(seed)
         trial_rng(self.seed, self.key, 0)  # validates the seed
         self.width = int(width)
@@ -157,6 +178,10 @@ class MujocoScene:
         if not self.views:
             raise ConfigError(f"scene {self.key!r}", "needs at least one view", "pass views=None for the defaults")
         xml, assets = self._xml()
+        if self.shift == "new_object":  # one visual-only geom, parked under the floor until a trial places it
+            xml = xml.replace("</worldbody>", '<geom name="shift_object" type="capsule" size="0.02 0.05" '
+                              'pos="0 0 -5" rgba="1 0 1 1" contype="0" conaffinity="0" density="0" group="1"/>\n'
+                              "</worldbody>", 1)
         try:
             self.model = mj.MjModel.from_xml_string(xml, assets)
         except Exception as exc:  # pragma: no cover - a bug in a scene's XML
@@ -170,6 +195,27 @@ class MujocoScene:
         self._trial_poses: dict[str, Pose] = {}
         self._noise = 0.0
         self.trial_index: int | None = None
+        #: what the shift did in the current trial (for the ground truth); {} without a shift
+        self.shift_record: dict[str, Any] = {}
+        self._shift_rng: np.random.Generator | None = None
+        self._exposure = 1.0
+        #: camera_bump: per view (axis in the camera body frame, angle in degrees), fixed for the scene
+        self.bumps: dict[str, tuple[tuple[float, float, float], float]] = {}
+        if self.shift == "camera_bump":
+            brng = trial_rng(self.seed, self.key + ":shift:camera_bump", 0)
+            for v in self.views:
+                axis = brng.normal(size=3)
+                axis /= np.linalg.norm(axis) or 1.0
+                self.bumps[v.name] = (tuple(float(a) for a in axis), float(brng.uniform(5.0, 10.0)))
+        if self.shift == "dark":
+            self.model.vis.headlight.ambient[:] = 0.0
+            self.model.vis.headlight.diffuse[:] = 0.01
+            self.model.vis.headlight.specular[:] = 0.0
+        elif self.shift == "overexposed":
+            self.model.vis.headlight.ambient[:] = 0.8
+            self.model.vis.headlight.diffuse[:] = 1.0
+        self._shift_geom = (mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_GEOM, "shift_object")
+                            if self.shift == "new_object" else -1)
 
     # ------------------------------------------------------------------ to override
     def _xml(self) -> tuple[str, dict[str, bytes]]:  # pragma: no cover - abstract
@@ -196,7 +242,43 @@ class MujocoScene:
         self._trial_poses = {v.name: jitter_pose(v.pose, rng, self.jitter_mm / 1000.0, self.jitter_deg)
                              for v in self.views}
         self._noise = float(rng.uniform(*self.noise_std))
+        self.shift_record = {}
+        if self.shift is not None:  # the shift's own stream: the trial's draws stay those of the normal scene
+            self._shift_rng = trial_rng(self.seed, self.key + ":shift:" + self.shift, index)
+            self._begin_shift(self._shift_rng)
         return rng
+
+    def _begin_shift(self, srng: np.random.Generator) -> None:
+        """Apply the parts of the shift that are fixed before the physics: camera bumps, the new object."""
+        if self.shift == "camera_bump":
+            self._trial_poses = {n: turn_pose(p, *self.bumps[n]) for n, p in self._trial_poses.items()}
+            self.shift_record = {"bump_deg": {n: round(a, 3) for n, (_, a) in self.bumps.items()}}
+        elif self.shift == "new_object":
+            pos, radius, half_len = self.shift_object_spot(srng)
+            colour = SHIFT_OBJECT_COLOURS[int(srng.integers(len(SHIFT_OBJECT_COLOURS)))]
+            g = self._shift_geom
+            self.model.geom_pos[g] = pos
+            self.model.geom_size[g][:2] = (radius, half_len)
+            self.model.geom_rgba[g] = (*colour, 1.0)
+            self.shift_record = {"object": {"type": "capsule", "position": [round(float(v), 4) for v in pos],
+                                            "radius": round(radius, 4), "half_length": round(half_len, 4),
+                                            "colour": list(colour)}}
+
+    def shift_object_fractions(self) -> dict[str, float]:
+        """``new_object`` shift: per view, the fraction of the image the new object covers in the
+        current trial (from a segmentation render); {} for another shift."""
+        if self.shift != "new_object":
+            return {}
+        g = self._shift_geom
+        return {n: float((self.render_segmentation(self.trial_pose(n)) == g).mean()) for n in self.view_names}
+
+    def shift_object_spot(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], float, float]:
+        """Where the ``new_object`` shift stands its capsule: (centre, radius, half length of the
+        cylinder part), in front of the scene's detail. The default stands it near the light centre;
+        scenes override it."""
+        cx, cy, _ = self._light_centre()
+        a = rng.uniform(0.0, 2 * math.pi)
+        return (cx + 0.1 * math.cos(a), cy + 0.1 * math.sin(a), 0.07), 0.02, 0.05
 
     def trial_pose(self, name: str) -> Pose:
         """The (jittered) pose view ``name`` is rendered from in the current trial.
@@ -230,6 +312,16 @@ class MujocoScene:
         m.light_diffuse[key] = light.key_diffuse * tint
         m.light_diffuse[fill] = light.fill_diffuse
         m.light_ambient[key] = light.ambient
+        if self.shift in ("dark", "overexposed") and self._shift_rng is not None:
+            srng = self._shift_rng
+            gain = float(srng.uniform(0.02, 0.06) if self.shift == "dark" else srng.uniform(6.0, 12.0))
+            m.light_diffuse[key] *= gain
+            m.light_diffuse[fill] *= gain
+            m.light_ambient[key] = 0.0 if self.shift == "dark" else float(srng.uniform(0.8, 1.0))
+            self.shift_record = {"light_gain": round(gain, 4), "ambient": round(float(m.light_ambient[key][0]), 4)}
+            if self.shift == "overexposed":  # OpenGL clamps the light, so the camera over-exposes as well
+                self._exposure = float(srng.uniform(2.5, 4.0))
+                self.shift_record["exposure_gain"] = round(self._exposure, 4)
         return light
 
     def _light_centre(self) -> tuple[float, float, float]:
@@ -279,6 +371,10 @@ class MujocoScene:
             img = r.render()
         finally:
             _release_gl()
+        if self.shift == "lens_covered":  # a black frame (the sensor's noise is added below)
+            img = np.zeros_like(img)
+        elif self.shift == "overexposed":
+            img = np.clip(img.astype(np.float32) * self._exposure, 0, 255).astype(np.uint8)
         if noise and self._noise > 0:
             noisy = img.astype(np.float32) + self._rng.normal(0.0, self._noise, img.shape).astype(np.float32)
             img = np.clip(noisy, 0, 255).astype(np.uint8)
@@ -372,6 +468,30 @@ class MujocoScene:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.close()
+
+
+def check_shift(shift: str | None) -> str | None:
+    """``shift`` validated (None or one of :data:`SHIFTS`; ``-`` is accepted for ``_``).
+
+    Raises:
+        ConfigError: an unknown shift.
+    """
+    if shift is None or shift == "":
+        return None
+    key = str(shift).strip().lower().replace("-", "_")
+    if key not in SHIFTS:
+        raise ConfigError("--shift", f"unknown shift {shift!r}", f"use one of {', '.join(SHIFTS)}")
+    return key
+
+
+def turn_pose(pose: Pose, axis: Sequence[float], angle_deg: float) -> Pose:
+    """``pose`` turned by ``angle_deg`` about ``axis`` (a unit vector in the camera body frame), in place."""
+    a = np.asarray(axis, float)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    t = math.radians(angle_deg)
+    turn = np.eye(3) + math.sin(t) * k + (1 - math.cos(t)) * (k @ k)
+    r = quaternion_to_matrix(pose.orientation) @ turn
+    return Pose(tuple(pose.position), rotation_matrix_to_quaternion(r))  # type: ignore[arg-type]
 
 
 def _check_size(width: int, height: int, where: str) -> None:

@@ -38,7 +38,7 @@ def make_scene(name: str, *, seed: int = 0, width: int = 320, height: int = 240,
 
     Options of ``insertion``: ``fine_classes`` (bool), ``clutter`` ((min, max) objects); of
     ``two_sided``: ``clutter``; of both: ``views``, ``fovy``, ``jitter_mm``, ``jitter_deg``,
-    ``noise_std``.
+    ``noise_std``, ``shift`` (a distribution shift, :data:`viewsel_ros.sim.scene.SHIFTS`).
 
     Raises:
         ConfigError: an unknown scene or option, or MuJoCo is missing.

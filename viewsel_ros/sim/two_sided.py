@@ -270,6 +270,14 @@ class TwoSidedScene(MujocoScene):
     def _light_centre(self) -> tuple[float, float, float]:
         return (0.0, 0.0, 0.0)
 
+    def shift_object_spot(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], float, float]:
+        """The ``new_object`` shift's capsule (70 mm thick, 190 mm tall) stands on the ground in front of
+        the door handle of a random side, 10-14 cm out from the door."""
+        hx, hy, _ = HANDLE
+        sgn = 1.0 if rng.random() < 0.5 else -1.0
+        radius, half_len = 0.035, 0.06
+        return (hx + rng.uniform(-0.08, 0.08), sgn * (hy + rng.uniform(0.10, 0.14)), radius + half_len), radius, half_len
+
     # ------------------------------------------------------------------ trials
     @locked
     def run_trial(self, index: int, *, intent: str | None = None, side: str | None = None,

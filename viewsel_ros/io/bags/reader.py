@@ -16,9 +16,10 @@ Labels: a sidecar CSV (``labels``) entry overrides the outcome topic; trials the
 list keep their outcome-topic label. CSV ids not found in any bag give a warning.
 
 Size policy: the first decoded image of a view (over all bags of the reader) fixes that view's
-size; a later image of another size is resized to it (``cv2.INTER_AREA`` when shrinking,
-``INTER_LINEAR`` when enlarging) and a warning is given once per view and size. Features of one
-view are then always computed from images of one size.
+size; a later image of another size is resized to it (:func:`viewsel_ros.io.images.resize_to`:
+``cv2.INTER_AREA`` when shrinking, ``INTER_LINEAR`` when enlarging; the verifier resizes a live
+image to the trained size with the same function) and a warning is given once per view and size.
+Features of one view are then always computed from images of one size.
 
 Incomplete trials (a view or the label missing) and trials with an undecodable image are
 dropped with a warning (logger ``viewsel_ros.io.bags`` and :attr:`TrialReader.warnings`);
@@ -32,7 +33,6 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from viewsel_ros.contract import (
@@ -47,7 +47,7 @@ from viewsel_ros.contract import (
 )
 from viewsel_ros.errors import BagError, ContractError, ImageError, ViewselError
 from viewsel_ros.io.bags.storage import Bag, as_paths, examples, open_bag, unique_names
-from viewsel_ros.io.images import msg_to_rgb
+from viewsel_ros.io.images import msg_to_rgb, resize_to
 
 log = logging.getLogger("viewsel_ros.io.bags")
 
@@ -184,8 +184,7 @@ class TrialReader:
             self._size_warned.add(key)
             self._warn(f"{where}: image {img.shape[1]}x{img.shape[0]} differs from the view's first image "
                        f"{ref[1]}x{ref[0]}; resized to it (further images of this size are resized silently)")
-        shrink = img.shape[0] * img.shape[1] > ref[0] * ref[1]
-        return cv2.resize(img, (ref[1], ref[0]), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        return resize_to(img, ref[0], ref[1])
 
     # ------------------------------------------------------------------ iteration
     def __iter__(self) -> Iterator[Trial[Any]]:

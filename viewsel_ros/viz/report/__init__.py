@@ -18,7 +18,8 @@ report lacks is left out with a short note instead.
 
 The package, one concept a module: :mod:`.page` (the page around the sections, :func:`render_html`,
 :func:`write_html`), :mod:`.sections` (the sections below the headline), :mod:`.poses3d` (the 3-D
-camera layout), :mod:`.svg` (the chart kit), :mod:`.results` (the report dict as the page reads it),
+camera layout), :mod:`.reliability` (the reliability diagrams of the verdicts' confidences), :mod:`.svg`
+(the chart kit), :mod:`.results` (the report dict as the page reads it),
 :mod:`.images` (embedded thumbnails), :mod:`.colours` and :mod:`.formatting`; the stylesheet and the
 script are the package's data files ``report.css`` and ``report.js``.
 """

@@ -15,7 +15,9 @@ from viewsel_ros.contract import ViewsConfig
 from viewsel_ros.fsutil import atomic_write
 from viewsel_ros.viz.report.formatting import esc, num, pct, pct_pts, span
 from viewsel_ros.viz.report.poses3d import poses_section
+from viewsel_ros.viz.report.reliability import calibration_section
 from viewsel_ros.viz.report.results import Detector, best_fallback, check_report, generic_views
+from viewsel_ros.viz.report.risk import risk_section
 from viewsel_ros.viz.report.sections import (
     choices_section,
     compare_section,
@@ -219,6 +221,8 @@ def render_html(report: Mapping, views: ViewsConfig | None, examples: Mapping[st
         _headline(report, dets, generic),
         per_view_section(dets, generic),
         compare_section(dets, generic),
+        calibration_section(report, dets),
+        risk_section(report),
         choices_section(report, dets),
         poses_section(dets, names, views, generic),
         examples_section(examples, dets, generic),
