@@ -26,17 +26,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from viewsel_ros.training import LoadOptions, evaluate, load_dataset  # noqa: E402
+sys.path.insert(0, str(REPO / "bench"))
+from bench_risk import datasets  # noqa: E402  (the same two recordings as the risk benchmark)
 
-
-def datasets(tmp: Path) -> list[tuple[str, LoadOptions]]:
-    from viewsel_ros.sim.drawn.two_sided import write_two_sided_bag
-
-    config, _ = write_two_sided_bag(tmp / "two_sided", trials=60, seed=0)
-    config.save(tmp / "two_sided.views.yaml")
-    return [("bags/insertion_40", LoadOptions(bags=[REPO / "bags" / "insertion_40"],
-                                              views=REPO / "bags" / "insertion_40.views.yaml")),
-            ("drawn two-sided (60 trials)", LoadOptions(bags=[tmp / "two_sided"], views=tmp / "two_sided.views.yaml"))]
+from viewsel_ros.training import evaluate, load_dataset  # noqa: E402
 
 
 def over(e: dict) -> float:

@@ -284,11 +284,16 @@ class Executive(Node):
 
     @staticmethod
     def _call(client: Any, request: Any, timeout: float) -> Any:
-        done = threading.Event()
-        fut = client.call_async(request)
-        fut.add_done_callback(lambda _: done.set())
-        assert done.wait(timeout), f"{client.service_name}: no answer within {timeout} s"
-        return fut.result()
+        return call_service(client, request, timeout)
+
+
+def call_service(client: Any, request: Any, timeout: float) -> Any:
+    """Call ``client`` from a thread that is not spinning; the response (fails after ``timeout`` s)."""
+    done = threading.Event()
+    fut = client.call_async(request)
+    fut.add_done_callback(lambda _: done.set())
+    assert done.wait(timeout), f"{client.service_name}: no answer within {timeout} s"
+    return fut.result()
 
 
 def values(status: DiagnosticStatus) -> dict[str, str]:
@@ -480,3 +485,11 @@ def diagnostics_of(ex: Executive, name: str = "viewsel_verifier: verifier",
             if s.name == name and where(s):
                 return s
     return None
+
+
+def diagnostics_after(ex: Executive, trial: str, timeout: float = 4.0) -> DiagnosticStatus:
+    """The verifier's ``/diagnostics`` status once it reports ``trial`` as its last trial."""
+    def ours() -> DiagnosticStatus | None:
+        return diagnostics_of(ex, where=lambda s: values(s).get("last_trial") == trial)
+    assert ex.wait_for(ours, timeout), f"no /diagnostics after trial {trial}"
+    return ours()

@@ -35,7 +35,7 @@ from viewsel_ros.runtime.verify import parse_verify_message
 from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, diagnostics_of,  # noqa: E402
+from rigs import (Executive, FixedRigCamera, MovingCamera, RosHarness, Scene, call_service, diagnostics_of,  # noqa: E402
                   values, wait_until)
 
 TARGET = "/viewsel_verifier"
@@ -104,11 +104,11 @@ class LifecycleClient(Node):
 
     def set(self, label: str, timeout: float = 30.0) -> bool:
         """``ros2 lifecycle set <node> <label>``: whether the transition succeeded."""
-        return bool(_call(self.change_client, ChangeState.Request(transition=Transition(label=label)),
+        return bool(call_service(self.change_client, ChangeState.Request(transition=Transition(label=label)),
                           timeout).success)
 
     def state(self) -> str:
-        return str(_call(self.state_client, GetState.Request(), 10.0).current_state.label)
+        return str(call_service(self.state_client, GetState.Request(), 10.0).current_state.label)
 
     def errors_logged(self, needle: str, timeout: float = 5.0) -> list[str]:
         def found() -> list[str]:
@@ -116,14 +116,6 @@ class LifecycleClient(Node):
                 return [m.msg for m in self.logs if m.name == "viewsel_verifier" and m.level == Log.ERROR
                         and needle in m.msg]
         return wait_until(found, timeout) or []
-
-
-def _call(client: Any, request: Any, timeout: float) -> Any:
-    done = threading.Event()
-    fut = client.call_async(request)
-    fut.add_done_callback(lambda _: done.set())
-    assert done.wait(timeout), f"{client.service_name}: no answer within {timeout} s"
-    return fut.result()
 
 
 def _verifier_subscribes(node: Node, topic: str) -> bool:

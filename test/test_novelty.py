@@ -36,7 +36,7 @@ from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
 from viewsel_ros.vision.features import pyramid_pool
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from rigs import Executive, FixedRigCamera, RosHarness, Scene, values  # noqa: E402
+from rigs import Executive, FixedRigCamera, RosHarness, Scene, diagnostics_after, values  # noqa: E402
 
 VIEWS = default_views(n_rings=1, per_ring=4, generic=True)  # 5 views
 UNFAMILIAR = re.compile(r"(view_\d\d) novelty (\d+\.\d\d) > (\d+\.\d\d)")
@@ -462,17 +462,6 @@ def world(bundle_dir: Path, images: dict[str, np.ndarray], params: dict | None =
         assert not h.errors, "a spin thread died:\n" + "\n".join(h.errors)
 
 
-def _diagnostics_after(ex: Executive, trial: str, timeout: float = 4.0) -> DiagnosticStatus:
-    def ours():
-        for arr in reversed(ex.diagnostics):
-            for s in arr.status:
-                if s.name == "viewsel_verifier: verifier" and values(s).get("last_trial") == trial:
-                    return s
-        return None
-    assert ex.wait_for(ours, timeout), f"no /diagnostics after trial {trial}"
-    return ours()
-
-
 def test_diagnostics_warn_for_a_camera_that_keeps_sending_unfamiliar_images(rig) -> None:
     top, second = rig["ranking"][:2]
     images = dict(rig["images"]["success"])
@@ -486,9 +475,9 @@ def test_diagnostics_warn_for_a_camera_that_keeps_sending_unfamiliar_images(rig)
             v = values(status)
             assert status.level == DiagnosticStatus.OK and v["views_used"] == second and v["unfamiliar"] == top
             if i == 0:  # one unfamiliar image is not yet a camera that keeps being unfamiliar
-                d = _diagnostics_after(ex, "c0")
+                d = diagnostics_after(ex, "c0", 4.0)
                 assert "moved or blocked" not in d.message and values(d)["unfamiliar_views"] == ""
-        d = _diagnostics_after(ex, "c2")
+        d = diagnostics_after(ex, "c2", 4.0)
         assert d.level == DiagnosticStatus.WARN
         assert d.message.startswith(f"camera {top} moved or blocked? its last 3 images were unfamiliar (novelty ")
         assert values(d)["unfamiliar_views"] == top and values(d)["check_novelty"] == "true"
@@ -498,7 +487,7 @@ def test_diagnostics_warn_for_a_camera_that_keeps_sending_unfamiliar_images(rig)
         ex.trigger("c3")
         status = ex.wait_verdict("c3")
         assert values(status)["views_used"] == top and "unfamiliar" not in values(status)
-        d = _diagnostics_after(ex, "c3")
+        d = diagnostics_after(ex, "c3", 4.0)
         assert d.level == DiagnosticStatus.OK and "moved or blocked" not in d.message
         # check_novelty off (a runtime parameter): the covered camera is classified again
         assert ex.set_parameter("check_novelty", False).successful

@@ -29,7 +29,7 @@ from viewsel_ros.sim.drawn.rig import DrawnRig, default_views
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from forestbundle import make_forest_bundle  # noqa: E402
-from rigs import Executive, FixedRigCamera, RosHarness, Scene, values, wait_until  # noqa: E402
+from rigs import Executive, FixedRigCamera, RosHarness, Scene, diagnostics_after, values, wait_until  # noqa: E402
 
 VIEWS = default_views(n_rings=1, per_ring=3, generic=True)  # the 4 views of make_forest_bundle
 VIEWER_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
@@ -103,17 +103,6 @@ def world(bundle_dir: Path, images: dict[str, np.ndarray], params: dict | None =
         assert not h.errors, "a spin thread died:\n" + "\n".join(h.errors)
 
 
-def _diagnostics(ex: Executive, trial: str, timeout: float = 3.0) -> DiagnosticStatus:
-    def ours():
-        for arr in reversed(ex.diagnostics):
-            for s in arr.status:
-                if s.name == "viewsel_verifier: verifier" and values(s).get("last_trial") == trial:
-                    return s
-        return None
-    assert ex.wait_for(ours, timeout), f"no /diagnostics after trial {trial}"
-    return ours()
-
-
 # ----------------------------------------------------------------------------- heat map
 def test_heatmap_of_the_ocv_image_follows_each_verdict(forest):
     images, ranking = forest["images"], forest["ranking"]
@@ -143,7 +132,7 @@ def test_heatmap_of_the_ocv_image_follows_each_verdict(forest):
         assert r.message.startswith(("success ", "failure ")) and " warning: " not in r.message, r.message
         assert wait_until(lambda: viewer.count() >= 2, 5.0)
         assert np.array_equal(image_to_rgb(viewer.images[1]), want)
-        d = values(_diagnostics(ex, "verify_0001"))
+        d = values(diagnostics_after(ex, "verify_0001", 3.0))
         assert d["publish_heatmap"] == "true" and d["heatmap_errors"] == "0"
         assert wait_until(lambda: verifier.stats["heatmaps"] == 2, 2.0)
 
@@ -178,7 +167,7 @@ def test_svm_bundle_has_no_heatmap_topic(forest, svm_bundle):
         assert ex.wait_verdict("svm1").level != DiagnosticStatus.STALE
         time.sleep(0.5)
         assert viewer.count() == 0
-        assert "heatmaps" not in values(_diagnostics(ex, "svm1"))
+        assert "heatmaps" not in values(diagnostics_after(ex, "svm1", 3.0))
 
 
 def test_a_failing_heatmap_is_logged_and_counted_never_a_failed_verification(forest):
@@ -191,7 +180,7 @@ def test_a_failing_heatmap_is_logged_and_counted_never_a_failed_verification(for
             ex.trigger(trial)
             assert ex.wait_verdict(trial).level != DiagnosticStatus.STALE
             assert wait_until(lambda: verifier.stats["heatmap_errors"] == int(trial[1]), 3.0)
-        d = values(_diagnostics(ex, "e2"))
+        d = values(diagnostics_after(ex, "e2", 3.0))
         assert d["heatmap_errors"] == "2" and d["last_heatmap_error"] == "trial e2: RuntimeError: boom"
         assert viewer.count() == 0
 
@@ -229,7 +218,7 @@ def test_an_alignment_warning_reaches_the_verdict(forest):
         assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR) and v["ocv"] == ocv
         assert status.message == v["outcome"]
         assert v["warning"].startswith(needle), v["warning"]
-        d = _diagnostics(ex, "al1")
+        d = diagnostics_after(ex, "al1", 3.0)
         assert d.level == DiagnosticStatus.WARN and d.message.startswith("last verdict carried a warning: " + needle)
         assert values(d)["warnings"] == "1" and values(d)["last_warning"] == v["warning"]
         r = ex.call_verify()
