@@ -148,7 +148,7 @@ def main() -> int:
         print(f"(c) cache key (sha256 of 640x480x3 bytes): {dt / reps * 1e3:.3f} ms/image")
         dt_cold = timed(lambda: [fx.extract(t) for t in trials], 1)
         dt_warm = timed(lambda: [fx.extract(t) for t in trials], args.repeat)
-        files = list(Path(tmp).rglob("*.npz"))
+        files = [f for f in Path(tmp).rglob("*.npy") if not f.name.startswith(".")]
         size = sum(f.stat().st_size for f in files)
         print(f"(c) cold cache (CNN + write): {n / dt_cold:7.1f} images/s; warm cache: {n / dt_warm:7.1f} images/s "
               f"({dt_warm / n * 1e3:.2f} ms/image, CNN images {fx.forward_images_} of {n * (1 + args.repeat)} "

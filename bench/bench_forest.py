@@ -19,9 +19,16 @@ Prints
      36 values per 32x32 cell; OpenCV 5 no longer ships ``cv2.HOGDescriptor``), with the SVM on
      pooled features (the project's baseline detector) for reference;
   5. with ``--align``, the same forest on images aligned by ``viewsel_ros.vision.alignment`` (ECC
-     translation to the medoid, cropped to the common area), and the alignment time per image.
+     translation to the medoid, cropped to the common area), and the alignment time per image;
+  6. with ``--profile``, where a forest fit's CPU time goes (the 10 outer forests of one view as
+     ``evaluate`` fits them: SMO, Gram matrices, integral maps, out-of-bag outputs, the rest).
 
-    .venv/bin/python bench/bench_forest.py [--views 20] [--cache /tmp/forest_bench.npz] [--align]
+``--repeats R`` runs item 2 with R repeats of 10 folds (the README's 10 x 10 protocol: ``--repeats 10``).
+``--big M`` only fits one forest (``--big-trees``, default 4) on M synthetic trials of 1280 x 7 x 7
+maps (uniform noise, a planted 2 x 2-cell patch) and prints its peak RSS and time: no trial cap.
+
+    .venv/bin/python bench/bench_forest.py [--views 20] [--repeats 1] [--cache /tmp/forest_bench.npz] [--align]
+                                           [--profile] [--skip-parallel]
 """
 
 from __future__ import annotations
@@ -100,6 +107,84 @@ def _half(args: tuple) -> tuple[np.ndarray, float]:
     return cv_forest(maps, labels, splits)
 
 
+def profile_fits(fm: np.ndarray, labels: np.ndarray, view: int) -> None:
+    """CPU time (``time.process_time``) of the 10 outer forests of one view, split by where it goes."""
+    import collections
+
+    import viewsel_ros.learn.forest as lf
+    import viewsel_ros.runtime.forest as rf
+    from viewsel_ros.evaluate.deciders import forest_decider, forest_settings
+
+    spent: dict[str, float] = collections.defaultdict(float)
+    saved = []
+
+    def wrap(owner, name: str, label: str) -> None:
+        f = getattr(owner, name)
+        saved.append((owner, name, f))
+
+        def timed(*a, **k):
+            t0 = time.process_time()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[label] += time.process_time() - t0
+
+        setattr(owner, name, timed)
+
+    wrap(lf, "smo", "SMO (the node SVMs)")
+    wrap(lf, "_rect_grams", "shared rectangle Gram matrices")
+    wrap(lf, "integral_maps", "integral maps")
+    wrap(lf._Builder, "split_nodes", "split_nodes")
+    wrap(lf._Builder, "__init__", "builder set-up")
+    wrap(lf.DiscriminativeForest, "_fit_oob", "out-of-bag outputs")
+    wrap(lf.DiscriminativeForest, "fit", "fit")
+    wrap(rf.ForestRuntime, "predict_proba", "test predictions")
+    y_idx = np.searchsorted(np.unique(labels), labels)
+    splits = make_splits(labels, folds=10, repeats=1, seed=0)
+    decide = forest_decider(forest_settings(None, 0))
+    t0 = time.process_time()
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            decide(np.ascontiguousarray(fm[:, view].reshape(fm.shape[0], -1)), labels, y_idx, 2, splits)
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+    total = time.process_time() - t0
+    smo = spent["SMO (the node SVMs)"]
+    rows = [("SMO (the node SVMs)", smo),
+            ("split_nodes without SMO (Gram assembly, gains, routing)", spent["split_nodes"] - smo),
+            ("shared rectangle Gram matrices", spent["shared rectangle Gram matrices"]),
+            ("builder set-up without Gram matrices (scaling, integral maps)",
+             spent["builder set-up"] - spent["shared rectangle Gram matrices"]),
+            ("out-of-bag outputs", spent["out-of-bag outputs"]),
+            ("test predictions", spent["test predictions"])]
+    rows.append(("the rest (levels' bookkeeping, arrays)", total - sum(v for _, v in rows)))
+    print(f"\n6. CPU time of the 10 outer forests of view {view} (100 trees, 36 training trials each): "
+          f"{total:.2f} s, {total / 10:.3f} s per forest")
+    for name, v in rows:
+        print(f"   {name:62s} {v / 10:6.3f} s  {100 * v / total:5.1f} %")
+
+
+def big_forest(m: int, trees: int) -> None:
+    """One forest on m synthetic trials of 1280 x 7 x 7 maps: peak memory and time."""
+    import resource
+
+    from viewsel_ros.learn.forest import gram_bytes
+
+    r = np.random.default_rng(0)
+    y = np.asarray(["fail", "ok"])[np.arange(m) % 2]
+    r.shuffle(y)
+    X = r.random((m, 1280, 7, 7), dtype=np.float32)
+    X[y == "ok", :4, 2:4, 4:6] += 0.3
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    t0, c0 = time.perf_counter(), time.process_time()
+    f = DiscriminativeForest(n_estimators=trees, random_state=0, oob_score=True).fit(X, y)
+    print(f"forest on {m} trials (the shared Gram matrices would need {gram_bytes(m, 7) / 2**30:.1f} GiB): {trees} trees, "
+          f"{f.n_splits_} splits, depth {f.depth_}; wall {time.perf_counter() - t0:.0f} s, CPU {time.process_time() - c0:.0f} s; "
+          f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20:.2f} GiB (maps {X.nbytes / 2**30:.2f} GiB, "
+          f"before the fit {rss0:.2f} GiB); out-of-bag accuracy {f.oob_score_:.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--views", type=int, default=20, help="views in the measured full evaluation (<= 20)")
@@ -107,9 +192,16 @@ def main() -> None:
                     help="where to keep the images' maps between runs")
     ap.add_argument("--align", action="store_true", help="also evaluate the forest on aligned images")
     ap.add_argument("--skip-parallel", action="store_true")
+    ap.add_argument("--repeats", type=int, default=1, help="repeats of 10-fold CV in the full evaluation (item 2)")
+    ap.add_argument("--profile", action="store_true", help="also print where a forest fit's time goes (item 6)")
     ap.add_argument("--figure", type=Path, default=None,
                     help="write heat-map overlays of the best view (a success and a failure trial) to this PNG")
+    ap.add_argument("--big", type=int, default=0, metavar="M", help="only fit one forest on M synthetic trials")
+    ap.add_argument("--big-trees", type=int, default=4)
     args = ap.parse_args()
+    if args.big:
+        big_forest(args.big, args.big_trees)
+        return
 
     from viewsel_ros.vision.backbone import Backbone
 
@@ -130,6 +222,8 @@ def main() -> None:
         np.savez(args.cache, fmap=fm, hog=hg, hog_s=np.array(hog_s))
     m, n = fm.shape[:2]
     splits = make_splits(labels, folds=10, repeats=1, seed=0)
+    if args.profile:
+        profile_fits(fm, labels, 14 if n > 14 else 0)
 
     # 1. time per tree on one training part of every view (BLAS on one thread, as in the CV loop)
     tr = splits[0][0]
@@ -168,24 +262,26 @@ def main() -> None:
     X = fm[:, :nv].reshape(m, nv, -1)
     pooled = np.ascontiguousarray(fm[:, :nv].mean(axis=(3, 4)))
     vnames = views[:nv]
+    R = int(args.repeats)
+    full_splits = make_splits(labels, folds=10, repeats=R, seed=0)
     t0 = time.perf_counter()
-    st = evaluate_static(X, labels, vnames, splits, detector="forest", seed=0)
+    st = evaluate_static(X, labels, vnames, full_splits, detector="forest", seed=0)
     t_static = time.perf_counter() - t0
-    act = evaluate_active(X, labels, vnames, splits, detector="forest", X_iov=pooled, static_result=st,
+    act = evaluate_active(X, labels, vnames, full_splits, detector="forest", X_iov=pooled, static_result=st,
                           forest_outputs=st["_outputs"], seed=0)
     dt = time.perf_counter() - t0
     acc = np.array([st["per_view"][v]["accuracy"] for v in vnames])
-    trees = (nv * len(splits) + nv) * 100
+    trees = (nv * len(full_splits) + nv) * 100
     proj = dt * 20 / nv
     print(f"\n2. full evaluation through evaluate_static + evaluate_active: {nv} views x {m} trials, "
-          f"10-fold CV (1 repeat of 10 folds), 100 trees: {trees} trees ({nv} x 10 folds + {nv} on all trials) in "
+          f"10-fold CV ({R} repeat(s) of 10 folds), 100 trees: {trees} trees ({nv} x {len(full_splits)} folds + {nv} on all trials) in "
           f"{dt:.1f} s (per-view CV and nested static {t_static:.1f} s, nested active {dt - t_static:.1f} s); "
           f"{'measured' if nv == 20 else 'projected to 20 views'}: {proj:.0f} s = {proj / 60:.1f} min (goal < 10 min)")
     print(f"   forest 10-fold accuracy per view: {' '.join(f'{a:.2f}' for a in acc)}")
     print(f"   mean over views {acc.mean():.3f}, best {st['best_view']} {acc.max():.3f}; static (nested, out-of-bag "
           f"choice) {st['static']['accuracy']:.3f}; active (nested) {act['accuracy']:.3f}; oracle "
-          f"{act['oracle_accuracy']:.3f} (one repeat: +-5 points)")
-    if nv == 20 and n == 20:
+          f"{act['oracle_accuracy']:.3f} ({R} repeat(s)" + ("; one repeat: +-5 points)" if R < 10 else ")"))
+    if nv == 20 and n == 20 and R == 1:
         print("   (a 10 x 10 repeated CV, as the paper's Table II, grows 10x as many outer forests: "
               f"about {10 * proj / 60:.0f} min)")
 

@@ -1,7 +1,8 @@
 """Abstaining on the unfamiliar, measured: does the novelty score tell shifted images from normal ones?
 
 Train the novelty scorers exactly as ``viewsel train`` does (:func:`viewsel_ros.training.fit_novelty`,
-quantile 0.99) on ``bags/insertion_40`` (MuJoCo insertion, 21 views, 40 trials, seed 0), then
+quantile 0.99; ``--turns 4``: with the turn component, 4 synthetic camera turns per training image)
+on ``bags/insertion_40`` (MuJoCo insertion, 21 views, 40 trials, seed 0), then
 simulate held-out trials with ``viewsel simulate`` (:func:`viewsel_ros.sim.generate.generate`): 60
 normal ones (seed 1) and the first 20 of them under each shift (``--shift camera_bump|dark|
 overexposed|lens_covered|new_object``; the same seed, so trial i of a shifted bag is trial i of the
@@ -22,7 +23,7 @@ and the fraction of trials with any of their 21 views above.
 Goals (issue 11): AUROC >= 0.95 per shift, false alarms <= 2 %. Not a timed test: about 6 minutes
 here (simulating 160 trials and their features; the bags and features are reused by a second run).
 
-Run: .venv/bin/python bench/bench_novelty.py [--trials 20] [--normal-trials 60] [--seed 1]
+Run: .venv/bin/python bench/bench_novelty.py [--trials 20] [--normal-trials 60] [--seed 1] [--turns 4]
                                               [--work /tmp/bench_novelty] [--out /tmp/bench_novelty.json]
 """
 
@@ -80,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="held-out normal trials (default 60; the shifted bags are their first --trials under a shift)")
     p.add_argument("--seed", type=int, default=1, help="seed of the held-out trials (default 1; training is seed 0)")
     p.add_argument("--quantile", type=float, default=0.99)
+    p.add_argument("--turns", type=int, default=0,
+                   help="synthetic camera turns per training image (default 0, as train; 4: the turn component)")
     p.add_argument("--work", type=Path, default=Path("/tmp/bench_novelty"))
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
     args = p.parse_args(argv)
@@ -87,7 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     cache = args.work / "cache"
     train = load(REPO / "bags" / "insertion_40", REPO / "bags" / "insertion_40.views.yaml", cache)
-    arrays, entry = fit_novelty(train, args.quantile)
+    t_fit = time.perf_counter()
+    arrays, entry = fit_novelty(train, args.quantile, turns=args.turns)
+    t_fit = time.perf_counter() - t_fit
+    print(f"scorers fitted in {t_fit:.0f} s: components {entry['components']}"
+          + (f" ({entry['turns']})" if "turns" in entry else f" (turn: {entry.get('turn_reason')})"), flush=True)
     from viewsel_ros.runtime.novelty import NoveltyScorer
 
     views = list(train.dataset.views)
@@ -109,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     normal = rel["normal"]
     figures: dict = {"training": {"bag": "bags/insertion_40", "trials": train.dataset.n_trials,
                                   "quantile": args.quantile, "false_alarm_bound": entry["false_alarm_bound"],
+                                  "components": entry["components"], "turns": entry.get("turns"),
+                                  "fit_seconds": round(t_fit, 1),
                                   "thresholds": {v: float(t) for v, t in zip(views, thr)}},
                      "held_out": {"normal_trials": args.normal_trials, "shifted_trials": args.trials, "seed": args.seed},
                      "false_alarms": {"per_image": float((normal > 1).mean()),

@@ -19,6 +19,12 @@
     # transition with the reason logged and on /diagnostics; the node keeps running). Read only.
     autostart: true
 
+    # onnxruntime execution providers of the backbone, a comma list in order of preference: cpu,
+    # cuda, tensorrt (e.g. "cuda,cpu"; the CPU is always appended as the last fallback). Checked at
+    # configure against onnxruntime.get_available_providers(): one that is not installed fails
+    # configure with one line naming what is available (cuda needs onnxruntime-gpu). Read only.
+    providers: cpu
+
     # A `verify` call this many seconds or less after a `task_done` does not start a second
     # verification: it waits for that trial's verdict and answers with it (the answer ends with
     # ` trial=<id>`: the task_done's trial). One verify call per task_done; a verify without a recent

@@ -36,6 +36,12 @@ def test_ament_index_finds_package_and_executables(colcon_install, monkeypatch):
     assert (share / "package.xml").is_file()
     assert (share / "config" / "views.example.yaml").is_file()
     assert list((share / "models").glob("*.onnx")), "the backbone must be installed as a data file"
+    from viewsel_ros.vision.backbone import BACKBONES, sha256_file
+
+    site = next((colcon_install / "viewsel_ros" / "lib").glob("python3*/site-packages"))
+    for spec in BACKBONES.values():  # every backbone, in both places locate_model_file looks
+        for folder in (share / "models", site / "viewsel_ros" / "models"):
+            assert sha256_file(folder / spec.filename) == spec.sha256, f"{folder / spec.filename}"
     for exe in EXECUTABLES:
         path = prefix / "lib" / "viewsel_ros" / exe
         assert path.is_file() and os.access(path, os.X_OK), f"{path} missing: ros2 run would not find {exe}"

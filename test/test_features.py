@@ -41,7 +41,7 @@ def reference(backbone, images) -> dict[str, np.ndarray]:
 
 
 def cache_files(root: Path) -> list[Path]:
-    return sorted(p for p in root.rglob("*.npz") if not p.name.startswith(".tmp-"))
+    return sorted(p for p in root.rglob("*.npy") if not p.name.startswith("."))
 
 
 # -- pyramid pooling on hand-made maps ------------------------------------------------------------
@@ -221,13 +221,14 @@ def test_corrupt_cache_entry_is_recomputed(backbone, images, tmp_path, damage):
     path = fx.cache_file(images[1])
     data = path.read_bytes()
     if damage == "garbage":
-        path.write_bytes(b"not a zip file at all")
+        path.write_bytes(b"not a .npy file at all")
     elif damage == "truncated":
         path.write_bytes(data[: len(data) // 2])
     elif damage == "empty":
         path.write_bytes(b"")
     else:
-        np.savez(path, shape=np.array([3, 7, 7]), idx=np.zeros(1, np.uint16), val=np.zeros(1, np.float32))
+        with open(path, "wb") as fh:  # a valid .npy of the wrong shape
+            np.save(fh, np.zeros((3, 7, 7), np.float32))
     with pytest.warns(FeatureCacheWarning) as record:
         again = fx.extract(images[:2])
     assert any(str(path) in str(w.message) and "recomputing" in str(w.message) for w in record)

@@ -303,12 +303,10 @@ def test_bad_training_input(data, monkeypatch) -> None:
     Xn[3, 0, 0, 0] = np.nan
     with pytest.raises(DataError, match="image 3 contains NaN"):
         f.fit(Xn, y)
-    import viewsel_ros.learn.forest as forest_mod
-
-    with monkeypatch.context() as mp:
-        mp.setattr(forest_mod, "GRAM_MAX_BYTES", 2**20)
-        with pytest.raises(DataError, match="60 trials need .* GB of shared patch Gram matrices"):
-            f.fit(X, y)
+    with pytest.raises(ConfigError, match="max_node_samples: must be an integer >= 4, got 3"):
+        DiscriminativeForest(max_node_samples=3).fit(X, y)
+    with pytest.raises(ConfigError, match="max_gram_mb: must be a positive number, got 0"):
+        DiscriminativeForest(max_gram_mb=0).fit(X, y)
     with pytest.raises(ConfigError, match="n_estimators: must be an integer >= 1"):
         DiscriminativeForest(n_estimators=0).fit(X, y)
     with pytest.raises(ConfigError, match="node_folds"):

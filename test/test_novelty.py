@@ -136,6 +136,102 @@ def test_bad_quantile_and_features_are_refused_in_one_line() -> None:
         s.score_samples(np.zeros((2, 70)))
 
 
+# ----------------------------------------------------------------------------- the turn component
+def test_a_turn_moves_the_image_as_the_pinhole_model_says() -> None:
+    """K R K^-1, independently: a pan by θ about the camera's vertical axis moves the image centre
+    sideways by f tan θ (f from the vertical field of view), a roll about the optical axis leaves it
+    in place; and the warped image carries a bright dot where the homography sends it."""
+    from viewsel_ros.learn.camera_turn import intrinsics, rotation, turn_homography, turn_image
+
+    w, h, fovy = 320, 240, 50.0
+    f = 0.5 * h / math.tan(math.radians(fovy) / 2)
+    K = intrinsics(w, h, fovy)
+    assert K[0, 0] == pytest.approx(f) and K[1, 1] == pytest.approx(f)
+    c = np.array([(w - 1) / 2, (h - 1) / 2, 1.0])
+    for axis, angle, shift in [((0, 1, 0), 7.0, (f * math.tan(math.radians(7.0)), 0.0)),
+                               ((1, 0, 0), -5.0, (0.0, f * math.tan(math.radians(5.0)))),
+                               ((0, 0, 1), 9.0, (0.0, 0.0))]:
+        p = turn_homography(w, h, rotation(axis, angle), fovy) @ c
+        assert np.abs(np.abs(p[:2] / p[2] - c[:2]) - np.asarray(shift)).max() < 1e-6, (axis, p)
+    R = rotation((0.3, 1.0, 0.2), 8.0)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.degrees(math.acos((np.trace(R) - 1) / 2)) == pytest.approx(8.0)
+    img = np.zeros((h, w, 3), np.uint8)
+    img[118:123, 98:103] = 255                                   # a dot at (100, 120)
+    q = turn_homography(w, h, R, fovy) @ np.array([100.0, 120.0, 1.0])
+    x, y = q[:2] / q[2]
+    out = turn_image(img, R, fovy)
+    ys, xs = np.nonzero(out[..., 0] > 128)
+    assert abs(xs.mean() - x) < 1.0 and abs(ys.mean() - y) < 1.0
+    assert abs(x - 100.0) > 10 and out.shape == img.shape       # it did move (8° is ~30 px here)
+    with pytest.raises(ConfigError, match=r"camera turn: axis must be a non-zero 3-vector, got \(0, 0, 0\) \(fix: "):
+        rotation((0, 0, 0), 5.0)
+
+
+def turned_maps(rng: np.random.Generator, base_blobs: list[tuple[int, int]], turns: int, C: int = 6) -> np.ndarray:
+    """(n, turns, 14 C): each trial's blob moved by one cell in a random direction (a feature-map turn)."""
+    out = []
+    for r, c in base_blobs:
+        row = []
+        for _ in range(turns):
+            dr, dc = [(0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (-1, -1)][int(rng.integers(6))]
+            row.append(pyramid_pool(maps(rng, 1, C=C, blob=(r + dr, c + dc)))[0])
+        out.append(row)
+    return np.asarray(out)
+
+
+def test_the_turn_component_sees_a_move_and_is_cross_fitted() -> None:
+    """Trained with turned copies (the blob one cell away), the turn component flags a moved blob;
+    its out-of-fold distance of a trial is computed without that trial: changing the trial's own
+    turned copies leaves it, and only it, unchanged — and an in-sample distance would be smaller."""
+    from viewsel_ros.errors import DataError
+
+    rng = np.random.default_rng(5)
+    n = 30
+    train = pyramid_pool(maps(rng, n))
+    T = turned_maps(rng, [(3, 3)] * n, 3)
+    s = NoveltyScorer(n_components=4, turn_components=4, turn_dims=20).fit(train, X_turned=T)
+    assert s.components_ == ("global", "layout", "turn") and s.turn_projection_.shape == (9 * 6, 4)
+    moved = pyramid_pool(maps(rng, 40, blob=(2, 3)))
+    fresh = pyramid_pool(maps(rng, 200))
+    assert (s.score_samples(moved) > s.threshold_).mean() > 0.9
+    assert (s.score_samples(fresh) > s.threshold_).mean() < 0.1
+    i = 7
+    T2 = T.copy()
+    T2[i] = turned_maps(np.random.default_rng(6), [(3, 3)], 3)[0] * 1.5
+    s2 = NoveltyScorer(n_components=4, turn_components=4, turn_dims=20).fit(train, X_turned=T2)
+    assert s2.oof_parts_[i, 2] == pytest.approx(s.oof_parts_[i, 2], rel=1e-9)   # its fold never saw trial i
+    changed = ~np.isclose(s2.oof_parts_[:, 2], s.oof_parts_[:, 2], rtol=1e-9)
+    assert changed.sum() >= n // 2 and not changed[i]             # the other folds' directions did change
+    in_sample = s.parts(train)[:, 2] * s.unit_[2]
+    assert np.median(in_sample) < np.median(s.oof_parts_[:, 2])   # why the out-of-fold scores are cross-fitted
+    # tampering: the round trip keeps the scores; a bad turned array is refused in one line
+    again = NoveltyScorer.from_arrays(s.to_arrays())
+    np.testing.assert_allclose(again.score_samples(moved), s.score_samples(moved), rtol=1e-5)
+    with pytest.raises(DataError, match=r"novelty fit: turned features must be shaped \(30, turns, 84\) for 30 "
+                                        r"trials, got \(29, 3, 84\) \(fix: "):
+        NoveltyScorer(n_components=4).fit(train, X_turned=T[:29])
+    with pytest.raises(DataError, match=r"novelty: the turn component needs at least 10 training trials, "
+                                        r"got 9 \(fix: "):
+        NoveltyScorer(n_components=4).fit(train[:9], X_turned=T[:9])
+
+
+def test_false_alarm_bound_holds_with_the_turn_component() -> None:
+    """The guarantee with the cross-fitted turn component: over many training sets of n exchangeable
+    images a fresh one is flagged with probability <= 1/(n + 1)."""
+    rng = np.random.default_rng(7)
+    n, reps = 19, 300
+    hits = 0
+    for _ in range(reps):
+        X = pyramid_pool(maps(rng, n + 1, C=4))
+        T = turned_maps(rng, [(3, 3)] * n, 2, C=4)
+        s = NoveltyScorer(n_components=3, turn_components=3, turn_dims=12).fit(X[:n], X_turned=T)
+        hits += bool(s.score_samples(X[n])[0] > s.threshold_)
+    rate, bound = hits / reps, 1 / (n + 1)
+    assert rate <= bound + 3 * math.sqrt(bound * (1 - bound) / reps), (rate, bound)
+    assert rate >= 0.003, rate
+
+
 # ----------------------------------------------------------------------------- a real bundle
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
@@ -176,6 +272,7 @@ def test_train_stores_a_scorer_per_view_and_the_manifest_summarises_it(rig) -> N
         assert entry["views"][v]["threshold"] == pytest.approx(s.threshold_, rel=1e-5)
         assert entry["views"][v]["trials"] == 24 and s.oof_scores_.shape == (24,)
         assert s.threshold_ == pytest.approx(np.sort(s.oof_scores_)[-1])  # n = 24 < 99: the largest
+        assert s.components_ == ("global", "layout")                       # no turn component by default
     plain = Bundle.load(rig["plain"])  # without novelty: valid, and the model skips the check
     assert not plain.novelty and "novelty" not in yaml.safe_load((rig["plain"] / "manifest.yaml").read_text())
     assert not load_model(plain).has_novelty
@@ -191,6 +288,42 @@ def test_bundle_round_trip_keeps_the_scores(rig, tmp_path: Path) -> None:
         for k, a in b.novelty[v].items():
             np.testing.assert_array_equal(a, again.novelty[v][k])
 
+
+def test_fit_novelty_with_turns_reads_the_bags_again_and_a_tampered_turn_is_refused(rig) -> None:
+    """The opt-in turn component on a real bag: the training images are read again and turned (the
+    same seed, the same turned features), every view's scorer gets the third component and the
+    arrays survive a round trip; a tampered turn array is refused in one line naming it."""
+    from viewsel_ros.training import LoadOptions, fit_novelty, load_dataset, novelty_turned_features
+
+    base = rig["base"]
+    loaded = load_dataset(LoadOptions(bags=[base / "bag"], views=base / "views.yaml", novelty=True,
+                                      cache_dir=base / "cache"))
+    arrays, entry = fit_novelty(loaded, turns=2)
+    assert entry["components"] == ["global", "layout", "turn"] and entry["turns"]["per_image"] == 2
+    T = novelty_turned_features(loaded, 2)
+    assert T.shape == (24, 5, 2, 17920)
+    np.testing.assert_array_equal(T, novelty_turned_features(loaded, 2))            # seeded: the same turns
+    assert not np.allclose(T[:, :, 0], loaded.dataset.X("pyramid"))                  # and they did turn
+    s = NoveltyScorer.from_arrays(arrays["view_02"], n_features=17920)
+    assert s.components_ == ("global", "layout", "turn") and s.unit_.shape == (3,)
+    assert s.threshold_ == pytest.approx(np.sort(s.oof_scores_)[-1])
+    X = loaded.dataset.X("pyramid")[:, 2]
+    assert s.parts(X).shape == (24, 3)
+    for tamper, needle in [
+        (lambda a: a.update(turn_projection=a["turn_projection"][:-5]),
+         r"novelty/view_02: turn_projection has shape \(11515, 8\), expected \(11520, k\) \(fix: retrain"),
+        (lambda a: a.pop("turn_mean"),
+         r"novelty/view_02: holds \['turn_projection'\] of the turn arrays \['turn_mean', 'turn_projection'\]: "
+         r"both or neither \(fix: retrain"),
+        (lambda a: a.update(unit=a["unit"][:2]), r"novelty/view_02: unit has shape \(2,\), expected \(3,\) \(fix: "),
+    ]:
+        a = dict(arrays["view_02"])
+        tamper(a)
+        with pytest.raises(BundleError, match=needle) as err:
+            NoveltyScorer.from_arrays(a, where="novelty/view_02")
+        assert "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match=r"--novelty-turns: must be an integer >= 0, got -1 \(fix: "):
+        fit_novelty(loaded, turns=-1)
 
 def _tamper(src: Path, dst: Path, arrays=None, manifest=None) -> Path:
     shutil.copytree(src, dst)
@@ -373,6 +506,13 @@ def test_train_refuses_a_bad_novelty_quantile_before_reading_the_bags(tmp_path: 
     assert code == 2 and err[-1] == ("viewsel: error: --novelty-quantile: must be a number in [0.5, 1), got 1.5 (fix: "
                                      "use the default 0.99 (or e.g. 0.995 to flag fewer images); 0 turns the check off "
                                      "in train)")
+
+
+def test_train_refuses_negative_novelty_turns_before_reading_the_bags(tmp_path: Path, capsys) -> None:
+    code = cli_main(["train", str(tmp_path / "no_such_bag"), "--out", str(tmp_path / "m"), "--novelty-turns", "-1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1] == ("viewsel: error: --novelty-turns: must be an integer >= 0, got -1 (fix: "
+                                     "use 0 (no turn component) or e.g. 4)")
 
 
 # ----------------------------------------------------------------------------- viewsel simulate --shift

@@ -201,7 +201,7 @@ class Bundle:
         if not isinstance(backbone, Mapping) or not isinstance(backbone.get("name"), str) \
                 or not isinstance(backbone.get("sha256"), str):
             raise BundleError(f"{where}: backbone", "must give name and sha256", "retrain with `viewsel train`")
-        from viewsel_ros.vision.backbone import get_spec
+        from viewsel_ros.vision.backbone import get_spec, locate_model_file
 
         try:
             spec = get_spec(backbone["name"])
@@ -212,11 +212,26 @@ class Bundle:
             raise BundleError(f"{where}: backbone.sha256", f"the bundle was trained on backbone "
                               f"{backbone['name']} with sha256 {backbone['sha256'][:16]}…, this install has "
                               f"{spec.sha256[:16]}…", "retrain the bundle with this install's backbone")
+        for key in ("input_size", "resize_short"):  # the preprocessing the detectors were trained on
+            if key in backbone and backbone[key] != getattr(spec, key):
+                raise BundleError(f"{where}: backbone.{key}", f"is {backbone[key]!r}, backbone {spec.name} "
+                                  f"preprocesses with {getattr(spec, key)}", "retrain with `viewsel train`")
+        try:
+            locate_model_file(spec)
+        except ViewselError as exc:
+            raise BundleError(f"{where}: backbone.name", f"the bundle's backbone {spec.name!r} is not installed "
+                              f"here: {exc.problem}", "reinstall viewsel_ros (the model files are package data), or "
+                              "retrain the bundle with an installed backbone (--backbone)") from None
         kind = m["features"]
-        from viewsel_ros.vision.features import FEATURE_KINDS, feature_dims
+        from viewsel_ros.vision.features import feature_dims, kind_parts
 
-        if kind not in FEATURE_KINDS:
-            raise BundleError(f"{where}: features", f"unknown feature kind {kind!r}", f"one of {FEATURE_KINDS}")
+        def check_kind(value: Any, field_name: str) -> None:
+            try:
+                kind_parts(value, spec, f"{where}: {field_name}")
+            except ViewselError as exc:
+                raise BundleError(exc.where, exc.problem, "retrain with `viewsel train`") from None
+
+        check_kind(kind, "features")
         detector = m["detector"]
         if not isinstance(detector, Mapping) or detector.get("type") not in DETECTOR_TYPES:
             raise BundleError(f"{where}: detector", f"unknown detector {detector!r}", f"one of {DETECTOR_TYPES}")
@@ -257,7 +272,7 @@ class Bundle:
             raise BundleError(f"{where}: features", f"a {detector['type']} detector cannot use {kind!r} features "
                               "(the forest reads the feature map 'fmap', the SVM a vector kind)",
                               "retrain with `viewsel train`")
-        dim = feature_dims(spec)[kind]
+        dim = feature_dims(spec, [kind])[kind]
         for view in views.names:
             if view not in detectors:
                 raise BundleError(f"{wpath}: detector/{view}", "is missing", "retrain with `viewsel train`")
@@ -285,10 +300,8 @@ class Bundle:
             from viewsel_ros.runtime.active import check_active_arrays
 
             iov_kind = selection.get("iov_features", kind)
-            if iov_kind not in FEATURE_KINDS:
-                raise BundleError(f"{where}: selection.iov_features", f"unknown feature kind {iov_kind!r}",
-                                  f"one of {FEATURE_KINDS}")
-            check_active_arrays(active, n_views=len(views.names), n_features=feature_dims(spec)[iov_kind],
+            check_kind(iov_kind, "selection.iov_features")
+            check_active_arrays(active, n_views=len(views.names), n_features=feature_dims(spec, [iov_kind])[iov_kind],
                                 where=f"{wpath}: active")
             if iov != views.names[int(active["iov"])]:
                 raise BundleError(f"{where}: selection.iov", f"{iov!r} differs from the stored selector's IOV "
@@ -331,7 +344,8 @@ def novelty_manifest(novelty: Mapping[str, Mapping[str, np.ndarray]]) -> dict[st
     quantiles = {float(np.asarray(a["quantile"])) for a in novelty.values()}
     return {"format": NOVELTY_FORMAT, "features": NOVELTY_KIND,
             "quantile": quantiles.pop() if len(quantiles) == 1 else sorted(quantiles),
-            "score": "max(global, layout) nearest-neighbour distance in units of the median out-of-fold distance",
+            "score": ("max(global, layout" + (", turn" if any("turn_mean" in a for a in novelty.values()) else "")
+                      + ") distance in units of the median out-of-fold distance"),
             "views": {v: {"threshold": round(float(np.asarray(a["threshold"])), 6),
                           "trials": int(np.asarray(a["oof_scores"]).shape[0])} for v, a in novelty.items()}}
 
@@ -456,14 +470,17 @@ def check_risk_selection(risk: Any, views: list[str], classes: list[str], succes
         raise bad("lambda", f"is certified but holds no threshold for its {risk['ranking']} ranking at budget {b}")
 
 
-def load_model(bundle: Bundle | str | Path, threads: int = 2) -> VerifierModel:
+def load_model(bundle: Bundle | str | Path, threads: int = 2, providers: str | list[str] = "cpu") -> VerifierModel:
     """Load (and validate) a bundle directory and wrap it for classification.
 
     Args:
         bundle: a bundle directory, or an already loaded :class:`Bundle`.
         threads: onnxruntime intra-op threads.
+        providers: the backbone's execution providers in order of preference (``"cpu"``,
+            ``"cuda,cpu"``; the bundle does not depend on them).
 
     Raises:
         BundleError: the bundle is missing or invalid (naming the field and the fix).
     """
-    return VerifierModel(bundle if isinstance(bundle, Bundle) else Bundle.load(bundle), threads=threads)
+    return VerifierModel(bundle if isinstance(bundle, Bundle) else Bundle.load(bundle), threads=threads,
+                         providers=providers)

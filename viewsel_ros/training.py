@@ -47,7 +47,10 @@ class LoadOptions:
     views: str | Path | None = None
     labels: str | Path | None = None
     strict: bool = False
+    #: the backbone by name (a key of ``viewsel_ros.vision.backbone.BACKBONES``; None: the default);
+    #: the bundle records it and the verifier runs it
     backbone: str | None = None
+    #: feature kinds (``viewsel_ros.vision.features.kind_parts``: pooled, pyramid, fmap, stages, + joins)
     kinds: Sequence[str] = (DEFAULT_FEATURES,)
     cache_dir: Path | None = None
     threads: int = 2
@@ -57,6 +60,9 @@ class LoadOptions:
     align_trials: int = 60
     #: also load the features the novelty scorers read (``pyramid``, :mod:`viewsel_ros.runtime.novelty`)
     novelty: bool = False
+    #: onnxruntime execution providers of the backbone, in order of preference (``"cpu"``,
+    #: ``"cuda,cpu"``, ...; :func:`viewsel_ros.vision.backbone.parse_providers`)
+    providers: str | Sequence[str] = "cpu"
 
 
 @dataclass
@@ -74,6 +80,8 @@ class Loaded:
     alignment: dict[str, Any] = field(default_factory=dict)
     #: kinds loaded only for the novelty scorers (LoadOptions.novelty): never a detector's features
     extra_kinds: tuple[str, ...] = ()
+    #: how the data set was loaded (the novelty scorers read the bags' images again to turn them)
+    options: LoadOptions | None = None
 
 
 def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
@@ -89,13 +97,22 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
     t0 = time.perf_counter()
     config = ViewsConfig.load(opts.views) if opts.views else None
     labels = load_labels_csv(opts.labels) if opts.labels else None
-    backbone = Backbone(get_spec(opts.backbone or DEFAULT_BACKBONE), threads=opts.threads)
+    backbone = Backbone(get_spec(opts.backbone or DEFAULT_BACKBONE), threads=opts.threads,
+                        providers=opts.providers)
     from viewsel_ros.runtime.novelty import NOVELTY_KIND
 
     extra = (NOVELTY_KIND,) if opts.novelty and NOVELTY_KIND not in opts.kinds else ()
     kinds = tuple(opts.kinds) + extra
     extractor = FeatureExtractor(backbone, kinds=kinds, cache_dir=opts.cache_dir)
-    reader = TrialReader(list(opts.bags), config, labels=labels, strict=opts.strict)
+    # Without alignment the images stay encoded and are decoded only on a feature cache miss (and
+    # for the report's thumbnails when not cached): a warm cache decodes nothing. The keys are the
+    # messages' digests with or without a cache, so the data set's fingerprint does not depend on it.
+    lazy = None
+    if not opts.align:
+        rois = {v.name: v.roi for v in config.views} if config is not None else {}
+        lazy = ((lambda view, image: extractor.cached(image, rois.get(view), f"roi of view {view!r}"))
+                if opts.cache_dir is not None else (lambda view, image: False))
+    reader = TrialReader(list(opts.bags), config, labels=labels, strict=opts.strict, lazy=lazy)
     config = reader.config
     total = reader.expected_trials
     trials: Any = reader
@@ -112,7 +129,7 @@ def load_dataset(opts: LoadOptions, progress: Progress | None = None) -> Loaded:
     dataset = build_dataset(trials, config, extractor, kinds=kinds, total=total, progress=progress)
     return Loaded(config=config, dataset=dataset, dropped=list(reader.dropped), warnings=list(reader.warnings),
                   backbone=backbone, extractor=extractor, seconds=time.perf_counter() - t0,
-                  alignments=alignments, alignment=summary, extra_kinds=extra)
+                  alignments=alignments, alignment=summary, extra_kinds=extra, options=opts)
 
 
 def _fit_alignments(reader: Any, config: ViewsConfig, opts: LoadOptions, progress: Progress | None
@@ -232,6 +249,13 @@ def _heatmap_entry(loaded: Loaded, static: dict[str, Any], views_order: Sequence
             "views": views}
 
 
+def _forest_grid(loaded: Loaded, detectors: Sequence[str], params: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The forest's parameters with the grid of the backbone's map (7x7 for Lite0, 9x9 for Lite2)."""
+    if "forest" not in detectors:
+        return params
+    return {"grid_size": int(loaded.backbone.spec.fmap_size), **(params or {})}
+
+
 def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
              detectors: Sequence[str] = ("svm",), kinds: Sequence[str] | None = None, active: bool = True,
              max_views: int = DEFAULT_MAX_VIEWS, forest_params: dict[str, Any] | None = None,
@@ -268,6 +292,7 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
 
     ds = loaded.dataset
     detectors = detector_names(list(detectors))
+    forest_params = _forest_grid(loaded, detectors, forest_params)
     vector = [k for k in (kinds or ds.features) if k != FOREST_FEATURES]
     if not vector and ("svm" in detectors or (active and len(ds.views) >= 2)):
         raise ConfigError("--features", "no vector feature kind (pooled or pyramid) was loaded",
@@ -374,14 +399,16 @@ def choose_detector(report: dict[str, Any]) -> str:
 def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10, seed: int = 0,
           detector: str = "svm", force: bool = False, active: bool = True, max_views: int = DEFAULT_MAX_VIEWS,
           forest_params: dict[str, Any] | None = None, risk: dict[str, Any] | None = None,
-          novelty_quantile: float | None = None, progress: Progress | None = None) -> tuple[Path, dict]:
+          novelty_quantile: float | None = None, novelty_turns: int = 0,
+          progress: Progress | None = None) -> tuple[Path, dict]:
     """Evaluate (for the CV figures and the static ranking), fit every view's detector on all
     trials, and write the bundle. Returns the bundle path and the report.
 
     ``novelty_quantile`` (default :data:`viewsel_ros.runtime.novelty.DEFAULT_QUANTILE`, 0: off):
     every view's novelty scorer (:func:`fit_novelty`) is fitted and stored in the bundle, when the
     data set holds the features it reads (``LoadOptions(novelty=True)``, or the forest's map); the
-    report's ``novelty`` says what was fitted (or why not).
+    report's ``novelty`` says what was fitted (or why not). ``novelty_turns`` > 0 adds the
+    synthetic camera-turn component (:func:`fit_novelty` ``turns``; ``viewsel train --novelty-turns``).
 
     ``detector`` may name several (``"all"``, ``"svm,forest"``): all are evaluated on the same
     paired splits and the bundle keeps the one whose chosen mode has the highest nested accuracy
@@ -402,8 +429,10 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     from viewsel_ros.evaluate.deciders import forest_settings
 
     names = detector_names(detector)
+    forest_params = _forest_grid(loaded, names, forest_params)
     wanted = _check_train_risk(risk, active, loaded)
-    novelty_arrays, novelty_entry = fit_novelty(loaded, novelty_quantile, seed=seed)
+    novelty_arrays, novelty_entry = fit_novelty(loaded, novelty_quantile, seed=seed, turns=novelty_turns,
+                                                progress=progress)
     vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES and k not in loaded.extra_kinds]
     kind = vector[0] if vector else FOREST_FEATURES
     models: dict[str, Any] = {}
@@ -500,48 +529,134 @@ def novelty_features(loaded: Loaded) -> np.ndarray | None:
     return None
 
 
-def fit_novelty(loaded: Loaded, quantile: float | None = None, *, seed: int = 0
+def check_novelty_turns(turns: Any) -> int:
+    """``turns`` as an int >= 0 (None: 0), or a one-line :class:`ConfigError` naming ``--novelty-turns``."""
+    from viewsel_ros.learn.camera_turn import DEFAULT_TURNS
+
+    turns = 0 if turns is None else turns
+    if isinstance(turns, bool) or not isinstance(turns, (int, np.integer)) or turns < 0:
+        raise ConfigError("--novelty-turns", f"must be an integer >= 0, got {turns!r}",
+                          f"use 0 (no turn component) or e.g. {DEFAULT_TURNS}")
+    return int(turns)
+
+
+def fit_novelty(loaded: Loaded, quantile: float | None = None, *, seed: int = 0, turns: int | None = None,
+                fovy_deg: float | None = None, progress: Progress | None = None
                 ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
     """Every view's novelty scorer (:class:`viewsel_ros.runtime.novelty.NoveltyScorer`) on all trials.
+
+    Opt-in, ``turns`` > 0 (e.g. :data:`viewsel_ros.learn.camera_turn.DEFAULT_TURNS`; default 0, not
+    adopted: README "Abstaining on the unfamiliar"): the bags are read again and every training
+    image is turned that many times by a synthetic camera rotation (:func:`novelty_turned_features`),
+    and each scorer gets the turn component as a third one — unless the data set was aligned
+    (alignment registers a turned image back), has fewer than
+    :data:`~viewsel_ros.runtime.novelty.MIN_TURN_TRIALS` trials, or its bags are not known (a
+    ``Loaded`` not made by :func:`load_dataset`). The entry's ``components`` and ``turn_reason`` say
+    which and why.
 
     Args:
         loaded: the training data set (with the novelty features: :func:`novelty_features`).
         quantile: the threshold's quantile of the out-of-fold scores (None: the default 0.99; 0: off).
-        seed: seed of the reference subsample (more than ``max_reference`` trials only).
+        seed: seed of the reference subsample (more than ``max_reference`` trials only), the
+            synthetic turns and the turn component's folds.
+        turns: synthetic turns per training image (None or 0: none, the global and layout components).
+        fovy_deg: the cameras' vertical field of view for the turns (None: the nominal 50°).
 
     Returns:
         ``({view: scorer arrays}, report entry)``: the arrays go to the bundle (empty when off or
         when the features were not loaded: the entry says why), the entry to the report's ``novelty``.
 
     Raises:
-        ConfigError: a quantile outside [0.5, 1).
+        ConfigError: a quantile outside [0.5, 1), a negative ``turns``.
     """
-    from viewsel_ros.runtime.novelty import DEFAULT_QUANTILE, NOVELTY_KIND, NoveltyScorer, check_quantile
+    from viewsel_ros.learn.camera_turn import DEFAULT_FOVY_DEG, TURN_RANGE_DEG
+    from viewsel_ros.runtime.novelty import (DEFAULT_QUANTILE, MIN_TURN_TRIALS, NOVELTY_KIND, NoveltyScorer,
+                                             check_quantile)
 
     q = DEFAULT_QUANTILE if quantile is None else quantile
     if q == 0:
         return {}, {"fitted": False, "reason": "off (novelty_quantile 0)"}
     q = check_quantile(q, "--novelty-quantile")
+    turns = check_novelty_turns(turns)
+    fovy = DEFAULT_FOVY_DEG if fovy_deg is None else float(fovy_deg)
     X = novelty_features(loaded)
     if X is None:
         return {}, {"fitted": False, "reason": f"the {NOVELTY_KIND!r} features were not loaded "
                     "(LoadOptions(novelty=True)); the bundle has no novelty check"}
     views = list(loaded.dataset.views)
-    arrays, entry = {}, {"fitted": True, "quantile": q, "features": NOVELTY_KIND, "views": {}}
+    n = loaded.dataset.n_trials
+    why = None
+    if turns == 0:
+        why = "off (turns 0)"
+    elif loaded.alignments:
+        why = "the images were aligned (alignment registers a turned camera's image back)"
+    elif n < MIN_TURN_TRIALS:
+        why = f"{n} trials (the turn component needs {MIN_TURN_TRIALS})"
+    elif loaded.options is None:
+        why = "the bags are not known (a data set not loaded by load_dataset)"
+    T = None
+    if why is None:
+        T = novelty_turned_features(loaded, turns, seed=seed, fovy_deg=fovy, progress=progress)
+    arrays, entry = {}, {"fitted": True, "quantile": q, "features": NOVELTY_KIND, "views": {},
+                         "components": ["global", "layout"] + (["turn"] if T is not None else [])}
+    if T is not None:
+        entry["turns"] = {"per_image": int(turns), "angle_deg": list(TURN_RANGE_DEG), "fovy_deg": fovy}
+    else:
+        entry["turn_reason"] = why
     for j, v in enumerate(views):
-        scorer = NoveltyScorer(quantile=q, random_state=seed).fit(X[:, j])
+        scorer = NoveltyScorer(quantile=q, random_state=seed).fit(X[:, j], X_turned=None if T is None else T[:, j])
         arrays[v] = scorer.to_arrays()
         entry["views"][v] = {"threshold": round(float(scorer.threshold_), 4),
                              "median_oof": round(float(np.median(scorer.oof_scores_)), 4),
                              "max_oof": round(float(scorer.oof_scores_.max()), 4), "trials": int(scorer.n_train_)}
-    n = loaded.dataset.n_trials
     rank = min(n, int(np.ceil(q * (n + 1))))
     entry["false_alarm_bound"] = round(1.0 - rank / (n + 1), 4)
     return arrays, entry
 
 
+def novelty_turned_features(loaded: Loaded, turns: int, *, seed: int = 0, fovy_deg: float | None = None,
+                            progress: Progress | None = None) -> np.ndarray:
+    """(m, n, turns, 14 C) novelty features of every training image turned ``turns`` times by a
+    synthetic camera rotation (:func:`viewsel_ros.learn.camera_turn.turned_features`): the bags
+    of ``loaded.options`` are read again (the same trials, checked by id), each image is turned and
+    cropped to its view's roi, and goes through the backbone (``turns`` extra passes per image, not cached).
+
+    Raises:
+        DataError: the bags no longer give the data set's trials.
+    """
+    from viewsel_ros.errors import DataError
+    from viewsel_ros.io.bags import TrialReader
+    from viewsel_ros.learn.camera_turn import DEFAULT_FOVY_DEG, turned_features
+    from viewsel_ros.runtime.novelty import NOVELTY_KIND
+    from viewsel_ros.vision.features import FeatureExtractor
+
+    opts = loaded.options
+    assert opts is not None
+    labels = load_labels_csv(opts.labels) if opts.labels else None
+    reader = TrialReader(list(opts.bags), loaded.config, labels=labels, strict=opts.strict)
+    names = list(loaded.dataset.views)
+    want = [str(t) for t in loaded.dataset.trial_ids]
+    got: list[str] = []
+
+    def images():
+        for trial in reader:
+            got.append(trial.trial_id)
+            if progress is not None:
+                progress(len(got), len(want), f"novelty: {turns} camera turns of {trial.trial_id}")
+            yield trial.images
+
+    rois = [v.roi for v in loaded.config.views]
+    extractor = FeatureExtractor(loaded.backbone, kinds=(NOVELTY_KIND,))
+    T = turned_features(images(), names, rois, extractor, NOVELTY_KIND, turns=turns, seed=seed,
+                        fovy_deg=DEFAULT_FOVY_DEG if fovy_deg is None else fovy_deg)
+    if got != want:
+        raise DataError("novelty", f"reading the bags again gave {len(got)} trials, the data set has {len(want)} "
+                        "(the recordings changed while training?)", "train again")
+    return T
+
+
 def bundle_novelty(loaded: Loaded, bundle_dir: str | Path, *, bags: Sequence[str | Path] = (),
-                   threads: int = 2, progress: Progress | None = None) -> dict[str, Any]:
+                   threads: int = 2, progress: Progress | None = None, providers: str = "cpu") -> dict[str, Any]:
     """The trials' novelty against a bundle's scorers (``viewsel evaluate BAG --bundle MODEL``): per
     view the scores, the fraction above the threshold and the trials flagged
     (:func:`viewsel_ros.runtime.novelty.novelty_summary`), to check new recordings before trusting a
@@ -573,12 +688,13 @@ def bundle_novelty(loaded: Loaded, bundle_dir: str | Path, *, bags: Sequence[str
     rois = {v.name: v.roi for v in loaded.config.views}
     sizes = (bundle.training or {}).get("image_sizes") or {}
     same = (not bundle.alignments and not loaded.alignments
+            and bundle.backbone.get("sha256") == loaded.backbone.sha256  # --backbone may differ from the bundle's
             and all(rois.get(v.name) == v.roi for v in bundle.views.views)
             and all(list(ds.image_sizes.get(v, ())) == list(sizes.get(v, ds.image_sizes.get(v, ()))) for v in names))
     X = novelty_features(loaded) if same else None
     how = "the recordings' features"
     if X is None:
-        X, ids = _novelty_by_model(bundle, bags, threads, progress)
+        X, ids = _novelty_by_model(bundle, bags, threads, progress, providers)
         how = "the bundle's own path (views, rois, sizes and alignment of the bundle)"
     else:
         X = X[:, [list(ds.views).index(v) for v in names]]
@@ -588,8 +704,8 @@ def bundle_novelty(loaded: Loaded, bundle_dir: str | Path, *, bags: Sequence[str
     return out
 
 
-def _novelty_by_model(bundle: Any, bags: Sequence[str | Path], threads: int, progress: Progress | None
-                      ) -> tuple[np.ndarray, list[str]]:
+def _novelty_by_model(bundle: Any, bags: Sequence[str | Path], threads: int, progress: Progress | None,
+                      providers: str = "cpu") -> tuple[np.ndarray, list[str]]:
     """The bags read with the bundle's views, every image's novelty features through the bundle's model."""
     from viewsel_ros.bundle import load_model
     from viewsel_ros.io.bags import TrialReader
@@ -598,7 +714,7 @@ def _novelty_by_model(bundle: Any, bags: Sequence[str | Path], threads: int, pro
     if not bags:
         raise ConfigError("--bundle", "the recordings' features differ from the bundle's and no bags were given "
                           "to read again", "pass the bags")
-    model = load_model(bundle, threads=threads)
+    model = load_model(bundle, threads=threads, providers=providers)
     reader = TrialReader(list(bags), bundle.views)
     rows, ids = [], []
     for trial in reader:

@@ -26,7 +26,9 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", metavar="FILE", help="views file (YAML); default: every image topic is a view")
     p.add_argument("--labels", metavar="CSV", help="sidecar CSV 'trial,label' overriding the outcome topic")
     p.add_argument("--strict", action="store_true", help="a trial with a missing view or label is an error")
-    p.add_argument("--backbone", default=None, help="CNN backbone (default efficientnet_lite0)")
+    p.add_argument("--backbone", default=None, metavar="NAME",
+                   help="CNN backbone: efficientnet_lite0 (default; 224 px) or efficientnet_lite2 (260 px, about "
+                        "2.1x the CPU time per image); the bundle records it and the verifier runs it")
     p.add_argument("--cache", metavar="DIR", default=None,
                    help="feature cache directory (default $VIEWSEL_CACHE or ~/.cache/viewsel_ros/features)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
@@ -34,6 +36,9 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--repeats", type=int, default=10, help="repeats of k-fold CV (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the CV splits and detectors (default 0)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    p.add_argument("--providers", default="cpu", metavar="LIST",
+                   help="onnxruntime execution providers of the backbone, in order of preference: cpu, cuda, "
+                        "tensorrt, comma separated (e.g. cuda,cpu; the CPU is always the last fallback; default cpu)")
     p.add_argument("--static-only", action="store_true", help="skip the two-stage active selection")
     p.add_argument("--max-views", type=int, default=3,
                    help="largest fallback budget (images classified per verification) the mode choice may pick "
@@ -71,7 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_data_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="bundle directory to write")
     p.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
-    p.add_argument("--features", default="pooled", help="feature kind: pooled or pyramid (default pooled)")
+    p.add_argument("--features", default="pooled",
+                   help="feature kind: pooled, pyramid, a mid-level stage (stage1 .. stage7) or vector kinds joined "
+                        "with + (e.g. pooled+stage6) (default pooled)")
     p.add_argument("--detector", default="svm",
                    help="per-view detector: svm (linear SVM on pooled CNN features), forest (discriminative "
                         "random forest on the CNN's feature map; heat maps), or all (both evaluated on the same "
@@ -81,12 +88,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per view, images scoring above this quantile of the training images' out-of-fold novelty "
                         "scores are unfamiliar: the verifier does not trust them (default 0.99: about 1 %% of normal "
                         "images; 0 = no novelty check)")
+    p.add_argument("--novelty-turns", type=int, default=0, metavar="N",
+                   help="also teach every view's novelty check what a bumped camera looks like: each training image "
+                        "turned N times by a synthetic 5-10 degree camera rotation (README 'Abstaining on the "
+                        "unfamiliar': camera bump AUROC 0.74 -> 0.91 at N=4, N more backbone passes per image; "
+                        "default 0 = off)")
 
     p = sub.add_parser("evaluate", help="cross-validate every view and the selection procedure")
     _add_data_args(p)
     p.add_argument("--report", required=True, metavar="FILE.json", help="where to write the JSON report")
     p.add_argument("--features", default="pooled",
-                   help="pooled, pyramid, or a comma list to compare on the same splits (default pooled)")
+                   help="pooled, pyramid, a stage (stage1 .. stage7), a + join (pooled+stage6), or a comma list "
+                        "of kinds to compare on the same splits (default pooled)")
     p.add_argument("--detector", default="svm",
                    help="svm, forest, all, or a comma list, scored on the same splits (default svm)")
     p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
@@ -109,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--labels", metavar="CSV", help="sidecar CSV 'trial,label' overriding the outcome topic")
     p.add_argument("--strict", action="store_true", help="a trial with a missing view or label is an error")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    p.add_argument("--providers", default="cpu", metavar="LIST",
+                   help="onnxruntime execution providers of the backbone, in order of preference: cpu, cuda, "
+                        "tensorrt, comma separated (e.g. cuda,cpu; the CPU is always the last fallback; default cpu)")
 
     p = sub.add_parser("simulate", help="generate a training bag from the MuJoCo simulated rig")
     from viewsel_ros.sim.generate import add_arguments
@@ -134,33 +150,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _kinds(text: str) -> list[str]:
-    from viewsel_ros.vision.features import FEATURE_KINDS
+def _kinds(text: str, backbone: str | None) -> list[str]:
+    """``--features`` as a list of kinds, checked against the ``--backbone`` (before any work)."""
+    from viewsel_ros.vision.backbone import DEFAULT_BACKBONE, get_spec
+    from viewsel_ros.vision.features import backbone_kinds, kind_parts
 
+    spec = get_spec(DEFAULT_BACKBONE if backbone is None else backbone, where="--backbone")
     kinds = [k.strip() for k in text.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in FEATURE_KINDS]
-    if not kinds or bad:
-        raise ConfigError("--features", f"unknown feature kind(s) {bad or text!r}", f"use {', '.join(FEATURE_KINDS)}")
+    if not kinds:
+        raise ConfigError("--features", f"no feature kind in {text!r}", f"use {', '.join(backbone_kinds(spec))}")
+    for k in kinds:
+        kind_parts(k, spec, "--features")
     return kinds
 
 
 def _load(args: argparse.Namespace, kinds: list[str], novelty: bool = False):
     from viewsel_ros.training import LoadOptions, default_cache_dir, load_dataset
 
+    from viewsel_ros.vision.backbone import parse_providers
+
+    parse_providers(args.providers, where="--providers")  # before any reading: one line naming what is available
     cache = None if args.no_cache else Path(args.cache) if args.cache else default_cache_dir()
     bar = ProgressBar("features")
     try:
         loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
                                           backbone=args.backbone, kinds=kinds, cache_dir=cache,
                                           threads=args.threads, align=args.align, align_trials=args.align_trials,
-                                          novelty=novelty),
+                                          novelty=novelty, providers=args.providers),
                               progress=bar)
     finally:
         bar.close()
     _print_reader_problems(loaded.warnings, loaded.dropped)
     ds = loaded.dataset
     print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
-          f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN)", file=sys.stderr)
+          f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN, "
+          f"{ds.decoded_images} decoded)", file=sys.stderr)
     return loaded
 
 
@@ -226,7 +250,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from viewsel_ros.training import detector_names, evaluate, kinds_for
 
     detectors = detector_names(args.detector)
-    kinds = _kinds(args.features)
+    kinds = _kinds(args.features, args.backbone)
     risk = _risk(args)
     if args.bundle:  # the bundle is checked before any feature work
         from viewsel_ros.bundle import Bundle
@@ -244,7 +268,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.bundle:
         from viewsel_ros.training import bundle_novelty
 
-        report["novelty"] = bundle_novelty(loaded, args.bundle, bags=args.bags, threads=args.threads)
+        report["novelty"] = bundle_novelty(loaded, args.bundle, bags=args.bags, threads=args.threads,
+                                           providers=args.providers)
     write_json(args.report, report)
     if args.html:
         from viewsel_ros.viz.report import write_html
@@ -260,14 +285,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from viewsel_ros.training import detector_names, kinds_for, train
 
-    kinds = _kinds(args.features)
+    kinds = _kinds(args.features, args.backbone)
     if len(kinds) != 1:
-        raise ConfigError("--features", "train takes one feature kind", "pass --features pooled or --features pyramid")
+        raise ConfigError("--features", "train takes one feature kind",
+                          "pass one kind, e.g. --features pooled or --features pooled+stage6")
     detectors = detector_names(args.detector)
     risk = _risk(args)
     if risk["max_miss_rate"] and args.static_only:
         raise ConfigError("--max-miss-rate", "the success threshold is learned from the out-of-fold conclusions "
                           "of the active pass, which --static-only skips", "drop --static-only")
+    from viewsel_ros.training import check_novelty_turns
+
+    check_novelty_turns(args.novelty_turns)  # checked before any feature work
     if args.novelty_quantile:  # checked before any feature work
         from viewsel_ros.runtime.novelty import check_quantile
 
@@ -279,7 +308,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
                              detector=",".join(detectors), force=args.force, active=not args.static_only,
                              max_views=args.max_views, forest_params=_forest_params(args),
-                             risk=risk, novelty_quantile=args.novelty_quantile, progress=bar)
+                             risk=risk, novelty_quantile=args.novelty_quantile,
+                             novelty_turns=args.novelty_turns, progress=bar)
     finally:
         bar.close()
     if args.report:
@@ -321,13 +351,16 @@ def cmd_heatmap(args: argparse.Namespace) -> int:
     from viewsel_ros.errors import BundleError
     from viewsel_ros.viz.heatmaps import check_heatmap_limit, check_heatmap_out, heatmap_views, write_heatmaps
 
+    from viewsel_ros.vision.backbone import parse_providers
+
     check_heatmap_limit(args.limit)
+    parse_providers(args.providers, where="--providers")
     out = check_heatmap_out(args.out)
     bundle = Bundle.load(args.bundle)
     if bundle.detector.get("type") != "forest":
         raise BundleError(str(args.bundle), f"is a {bundle.detector.get('type')} bundle and has no heat maps",
                           "train with --detector forest")
-    model = load_model(bundle, threads=args.threads)
+    model = load_model(bundle, threads=args.threads, providers=args.providers)
     views = heatmap_views(model, args.views.split(",") if args.views is not None else None, args.class_)
     labels = load_labels_csv(args.labels) if args.labels else None
     reader = TrialReader(args.bags, bundle.views, labels=labels, strict=args.strict)

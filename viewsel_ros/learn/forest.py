@@ -34,7 +34,15 @@ How a node is trained (all nodes of one depth of all trees at once)
       of the cell vectors (a float32 GEMM, ~50 ms for 36 images) contracted with rectangle indicator
       matrices, so a node's candidate patches cost no feature work at all. (The price: channels are
       scaled once per fit, not per node as :class:`~viewsel_ros.learn.svm.SVMDetector` scales its
-      features; with a dozen images per node per-node statistics would be noise anyway.)
+      features; with a dozen images per node per-node statistics would be noise anyway.) They take
+      784 m^2 float32; past ``max_gram_mb`` (2 GiB, ~830 trials) each chunk of candidates gets its
+      Gram matrices from region means of the scaled maps instead (the same numbers up to float
+      rounding, ``test/test_forest_scale.py``), so no trial count is refused.
+    * Big nodes: a node with more than ``max_node_samples`` distinct images trains and scores its
+      candidates on a random subsample of that many (topped up to 2 per class), so its SVMs do not
+      grow with the recording; every image still descends, those outside the subsample by the
+      chosen (refitted) SVM's decision, which did not train on them. Forests on <= 128 trials are
+      unaffected.
     * Batched SVMs: every candidate of every open node of every tree is solved in one call of the
       project's batched SMO (:func:`viewsel_ros.learn.smo.smo`, libsvm's algorithm); bootstrap
       duplicates are box constraints ``C * count`` (exactly equivalent to repeating the sample),
@@ -56,7 +64,10 @@ How a node is trained (all nodes of one depth of all trees at once)
       (25 patches x 3 folds per node, ~3 splits per tree); the 20-view x 40-trial 10-fold
       evaluation (20 000 trees) takes ~2.5 min. Two threads or two processes over views gave
       1.0x-1.3x resp. 1.0x-1.8x in three runs on these 2 vCPUs, so the trees are grown serially,
-      vectorised over all nodes of a depth (parallelism over views is the caller's choice).
+      vectorised over all nodes of a depth (parallelism over views is the caller's choice). About
+      half of a fit is the SMO (``bench_forest.py --profile``); each fold problem is packed to its
+      own images before it (:func:`_solve`), and a level's arrays are built in chunks of nodes of
+      at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest on any thread count).
     * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
       samples, when pure, when a class present has fewer than 2 distinct images (no held-out
       scoring possible) or when no candidate has a positive gain.
@@ -86,13 +97,13 @@ from viewsel_ros.runtime.forest import (
     region_means,
 )
 
-__all__ = ["FOREST_ARRAYS_FORMAT", "GRAM_MAX_BYTES", "DiscriminativeForest", "rectangles"]
+__all__ = ["FOREST_ARRAYS_FORMAT", "DiscriminativeForest", "gram_bytes", "rectangles"]
 
 _MIN_GAIN = 1e-9
 # Memory of one block of the cell Gram matrix and its contractions in _rect_grams.
 _GRAM_BLOCK_BYTES = 64 * 2**20
-#: Largest rectangle Gram array (n_rectangles x m x m float32; 784 rectangles on 7x7) a fit allocates.
-GRAM_MAX_BYTES = 2 * 2**30
+# Memory of one chunk of a level's batched node arrays (candidate Gram matrices, fold problems).
+_CHUNK_BYTES = 256 * 2**20
 
 
 def rectangles(S: int) -> tuple[np.ndarray, np.ndarray]:
@@ -146,6 +157,32 @@ def _rect_grams(Fs: np.ndarray) -> np.ndarray:
     return K
 
 
+def gram_bytes(m: int, S: int) -> int:
+    """Bytes of the shared rectangle Gram matrices of m images on an S x S grid (float32)."""
+    return ((S * (S + 1)) // 2) ** 2 * int(m) * int(m) * 4
+
+
+def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
+           tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~viewsel_ros.learn.smo.smo` on the problems' valid entries only.
+
+    A fold problem uses about two thirds of its node's images, a batch pads every node to the
+    largest: each problem is packed to its valid entries (in order; the solver never selects an
+    entry with a zero box, so the iterates are the same) and solved on its own Gram block, which
+    makes every SMO step work on ~30 % fewer entries. Returns ``(alpha, b)`` in the input layout.
+    """
+    kof = np.asarray(kof, dtype=np.intp)
+    P, n = y.shape
+    w = max(1, int(valid.sum(axis=1).max(initial=0)))
+    order = np.argsort(~valid, axis=1, kind="stable")[:, :w]  # valid entries first, in order
+    Kp = K[kof[:, None, None], order[:, :, None], order[:, None, :]]
+    take = lambda A: np.take_along_axis(A, order, axis=1)  # noqa: E731
+    a, b = smo(Kp, np.arange(P), take(y).copy(), take(Cb), take(valid), tol)
+    alpha = np.zeros((P, n))
+    np.put_along_axis(alpha, order, a, axis=1)
+    return alpha, b
+
+
 def _entropy(counts: np.ndarray) -> np.ndarray:
     """Entropy (nats) of weighted class counts along the last axis."""
     tot = counts.sum(axis=-1, keepdims=True)
@@ -156,7 +193,7 @@ def _entropy(counts: np.ndarray) -> np.ndarray:
 
 
 class _Builder:
-    """Grows all trees of one forest level by level (one batched SVM call per level and phase)."""
+    """Grows all trees of one forest level by level (one batched SVM call per level, phase and chunk)."""
 
     def __init__(self, est: DiscriminativeForest, F: np.ndarray, y_idx: np.ndarray, k: int) -> None:
         self.est = est
@@ -173,12 +210,25 @@ class _Builder:
         self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
         # Centring every channel on its global mean changes no node's centred Gram matrix (a common
         # shift of all feature vectors) but keeps the float32 products free of cancellation.
-        Fs = ((F64 - mean[None, :, None, None]) / self.scale[None, :, None, None]).astype(np.float32)
-        self.K_all = _rect_grams(Fs)
+        F64 -= mean[None, :, None, None]
+        F64 /= self.scale[None, :, None, None]
+        Fs = F64.astype(np.float32)
+        del F64
         self.rects, self.iid = rectangles(S)
         self.nI = (S * (S + 1)) // 2
+        # The shared rectangle Gram matrices when they fit the budget (a few dozen to a few hundred
+        # trials); else each chunk of candidates gets its Gram matrices from region means of the
+        # scaled maps (the same numbers up to float rounding, more work per node, no m^2 memory).
+        if gram_bytes(m, S) <= float(est.max_gram_mb) * 2**20:
+            self.K_all: np.ndarray | None = _rect_grams(Fs)
+            self.IIs: np.ndarray | None = None
+        else:
+            self.K_all = None
+            self.IIs = integral_maps(Fs)
+        del Fs
         self.II = integral_maps(F)  # raw maps: the stored coefficients act on raw region means
         self.L = int(est.max_depth)
+        self.cap = int(est.max_node_samples)
         # output
         self.nodes: list[dict[str, Any]] = []
         self.splits: list[dict[str, Any]] = []
@@ -211,6 +261,19 @@ class _Builder:
             open_ = self.level(open_, depth, rngs)
 
     # -- one level
+    def subsample(self, rng: np.random.Generator, yl: np.ndarray, present: np.ndarray) -> np.ndarray:
+        """Sorted positions of the ``max_node_samples`` images a big node trains its SVMs on: a
+        random draw, topped up so that every class present keeps >= 2 images (held-out scoring)."""
+        perm = rng.permutation(yl.size)
+        take = np.zeros(yl.size, dtype=bool)
+        take[perm[:self.cap]] = True
+        for c in present:
+            have = int(np.count_nonzero(take & (yl == c)))
+            if have < 2:
+                extra = [p for p in perm[self.cap:] if yl[p] == c][:2 - have]
+                take[extra] = True
+        return np.flatnonzero(take)
+
     def level(self, open_: list[dict[str, Any]], depth: int, rngs: list[np.random.Generator]) -> list[dict[str, Any]]:
         est, S, k = self.est, self.S, self.k
         P = int(est.n_patches)
@@ -237,16 +300,51 @@ class _Builder:
                     perm = rng.permutation(present)
                     cut = int(rng.integers(1, present.size))
                     pos_group[p, perm[:cut]] = True
+            node = {**o, "rid": rid, "pos_group": pos_group, "sub": None}
+            if idx.size > self.cap:
+                # a big node: its candidates train (and are scored) on a random subsample; every
+                # image still descends, the others by the chosen SVM's decision (held out from it)
+                sub = self.subsample(rng, yl, present)
+                node.update(sub=sub, all_idx=idx, all_w=w, all_anc=o["anc"], idx=idx[sub], w=w[sub],
+                            anc=o["anc"][sub])
+                yl = yl[sub]
+                ucount = np.bincount(yl, minlength=k)
             kf = int(min(est.node_folds, max(2, ucount[present].min())))
-            fold = np.empty(idx.size, dtype=np.intp)
+            fold = np.empty(yl.size, dtype=np.intp)
             for c in present:
                 mem = np.flatnonzero(yl == c)
                 fold[rng.permutation(mem)] = (int(rng.integers(kf)) + np.arange(mem.size)) % kf
-            cand.append({**o, "rid": rid, "pos_group": pos_group, "kf": kf, "fold": fold})
+            node.update(kf=kf, fold=fold)
+            cand.append(node)
         nxt: list[dict[str, Any]] = []
-        if cand:
-            nxt = self.split_nodes(cand, depth)
+        # chunks of nodes (in order) so that a level's batched arrays stay within _CHUNK_BYTES
+        start = 0
+        while start < len(cand):
+            stop, n_max, kfm = start, 0, 0
+            while stop < len(cand):
+                n2, k2 = max(n_max, cand[stop]["idx"].size), max(kfm, cand[stop]["kf"])
+                per = P * (n2 * n2 * 8 * (6 + k2) + (n2 * self.C * 8 if self.K_all is None else 0))
+                if stop > start and (stop + 1 - start) * per > _CHUNK_BYTES:
+                    break
+                n_max, kfm, stop = n2, k2, stop + 1
+            nxt.extend(self.split_nodes(cand[start:stop], depth))
+            start = stop
         return nxt
+
+    def grams(self, Iidx: np.ndarray, ridf: np.ndarray, P: int) -> np.ndarray:
+        """Raw rectangle Gram matrices of the candidates (B, n_max, n_max) float64 on the node images."""
+        Ib = np.repeat(Iidx, P, axis=0)
+        if self.K_all is not None:
+            return self.K_all[ridf[:, None, None], Ib[:, :, None], Ib[:, None, :]].astype(np.float64)
+        B, n = Ib.shape
+        Kr = np.empty((B, n, n))
+        step = max(1, int(_CHUNK_BYTES // (8 * n * self.C * 2)))
+        for b0 in range(0, B, step):
+            b1 = min(B, b0 + step)
+            r = np.repeat(self.rects[ridf[b0:b1]], n, axis=0)
+            f = region_means(self.IIs, Ib[b0:b1].ravel(), r).reshape(b1 - b0, n, self.C)
+            Kr[b0:b1] = np.matmul(f, f.transpose(0, 2, 1))
+        return Kr
 
     def split_nodes(self, cand: list[dict[str, Any]], depth: int) -> list[dict[str, Any]]:
         est, k = self.est, self.k
@@ -284,7 +382,7 @@ class _Builder:
         # candidate Gram matrices (B, n_max, n_max): centred, unit mean squared norm, + ancestors
         ridf = rid.reshape(B)
         Ib = np.repeat(Iidx, P, axis=0)
-        Kr = self.K_all[ridf[:, None, None], Ib[:, :, None], Ib[:, None, :]].astype(np.float64)
+        Kr = self.grams(Iidx, ridf, P)
         wnb = np.repeat(wn, P, axis=0)
         mb = np.repeat(mask, P, axis=0)
         Kw = np.einsum("bij,bj->bi", Kr, wnb)
@@ -293,8 +391,11 @@ class _Builder:
         Kc *= mb[:, :, None] & mb[:, None, :]
         nu = np.einsum("bii,bi->b", Kc, wnb)
         okc = nu > 1e-12 * np.maximum(np.einsum("bii,bi->b", Kr, wnb), 1e-300)
+        del Kr, Kw
         nu = np.where(okc, nu, 1.0)
-        K = Kc / nu[:, None, None] + np.repeat(Ka, P, axis=0)
+        Kc /= nu[:, None, None]
+        Kc += np.repeat(Ka, P, axis=0)
+        K = Kc
         # targets (B, n_max): +1 for the positive group
         ycls = self.y[Iidx]  # (J, n_max), padding reads image 0 (masked)
         ypm = np.where(np.take_along_axis(np.repeat(posg, n_max, axis=1).reshape(J, P, n_max, k),
@@ -309,12 +410,13 @@ class _Builder:
         yv = np.broadcast_to(ypm[:, None, :], valid.shape)
         Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
         kof = np.repeat(np.arange(B), kfm)
-        alpha, bias = smo(K, kof, yv.reshape(-1, n_max).copy(), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
-                           float(est.tol))
+        alpha, bias = _solve(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
+                             float(est.tol))
         D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
         D += bias.reshape(B, kfm)[:, :, None]
         held = mb[:, None, :] & (foldb[:, None, :] == np.arange(kfm)[None, :, None])
         oof = (D * held).sum(axis=1)  # (B, n_max)
+        del D
         # information gain of the out-of-fold split on the real classes
         Yw = self.Y1[Ib] * (Wb * mb)[:, :, None]
         right = (oof > 0) & mb
@@ -329,10 +431,10 @@ class _Builder:
         if split_j.size == 0:
             return []
         bsel = split_j * P + best[split_j]
-        # refit the chosen patches on all the node's images
+        # refit the chosen patches on all the node's (sampled) images
         v_all = mb[bsel]
         Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
-        a_all, b_all = smo(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
+        a_all, b_all = _solve(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
         ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []
@@ -354,13 +456,29 @@ class _Builder:
                                 "calib_a": float(ca[q]), "calib_b": float(cb[q]), "pos_group": posg[j, best[j]].copy()})
             node = self.nodes[c["node"]]
             node["split"] = sid
-            go = oof[b, :n] > 0
+            d = oof[b, :n]
+            idx_n, w_n, anc_n = c["idx"], c["w"], c["anc"]
+            if c["sub"] is not None:
+                # the images outside the subsample: the chosen SVM's decision (as at run time)
+                idx_n, w_n, anc_n = c["all_idx"], c["all_w"], c["all_anc"]
+                rest = np.ones(idx_n.size, dtype=bool)
+                rest[c["sub"]] = False
+                ir = idx_n[rest]
+                fr = region_means(self.II, ir, np.broadcast_to(r, (ir.size, 4)))
+                dr = fr @ coef.astype(np.float32).astype(np.float64) + inter
+                if depth:
+                    dr += anc_n[rest] @ anc[:depth]
+                d_all = np.empty(idx_n.size)
+                d_all[c["sub"]] = d
+                d_all[rest] = dr
+                d = d_all
+            go = d > 0
             for side, sel in (("left", ~go), ("right", go)):
-                idx = c["idx"][sel]
-                w = c["w"][sel]
+                idx = idx_n[sel]
+                w = w_n[sel]
                 child = self.new_node(depth + 1, idx, w)
                 node[side] = child
-                anc_c = np.concatenate([c["anc"][sel], oof[b, :n][sel][:, None]], axis=1)
+                anc_c = np.concatenate([anc_n[sel], d[sel][:, None]], axis=1)
                 nxt.append({"node": child, "tree": c["tree"], "idx": idx, "w": w, "anc": anc_c})
         return nxt
 
@@ -409,6 +527,13 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
             1 -> 0.806, 10 -> 0.809 there).
         ancestor_weight: weight of each standardized ancestor decision value in the node SVMs
             (0 switches the augmentation off).
+        max_node_samples: a node with more distinct training images trains and scores its
+            candidate SVMs on a random subsample of this many (topped up to >= 2 per class); all
+            its images still descend, the others by the chosen SVM's decision, which is held out
+            for them. With the default no node of a forest on up to 128 trials is subsampled.
+        max_gram_mb: memory (MiB) the shared per-rectangle Gram matrices (784 m^2 float32 on 7x7,
+            i.e. 2 GiB at ~830 trials) may take; beyond it every node's Gram matrices are computed
+            from region means instead (the same forest up to float rounding, slower).
         bootstrap: grow each tree on a bootstrap sample (False: every tree on all samples).
         oob_score: also compute the out-of-bag probabilities and accuracy of the training trials
             (each trial through the ~37 % of trees whose bootstrap sample left it out; ~20 ms for
@@ -432,7 +557,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
     def __init__(self, n_estimators: int = 100, max_depth: int = 10, min_samples_split: int = 11,
                  n_patches: int = 25, node_folds: int = 3, C: float = 1.0, ancestor_weight: float = 1.0,
                  bootstrap: bool = True, oob_score: bool = False, grid_size: int = 7, tol: float = 1e-3,
-                 random_state: int | None = 0) -> None:
+                 random_state: int | None = 0, max_node_samples: int = 128, max_gram_mb: float = 2048.0) -> None:
         self.n_estimators = n_estimators
         self.max_depth = max_depth
         self.min_samples_split = min_samples_split
@@ -445,6 +570,8 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         self.grid_size = grid_size
         self.tol = tol
         self.random_state = random_state
+        self.max_node_samples = max_node_samples
+        self.max_gram_mb = max_gram_mb
 
     # -- fitting
     def _check_params(self) -> None:
@@ -455,13 +582,13 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
                                   f"use e.g. {name}={DiscriminativeForest().get_params()[name]!r}")
 
         for name, lo in (("n_estimators", 1), ("max_depth", 1), ("min_samples_split", 2), ("n_patches", 1),
-                         ("node_folds", 2), ("grid_size", 1)):
+                         ("node_folds", 2), ("grid_size", 1), ("max_node_samples", 4)):
             pos_int(name, lo)
-        for name in ("C", "tol"):
+        for name in ("C", "tol", "max_gram_mb"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not float(v) > 0:
                 raise ConfigError(f"DiscriminativeForest.{name}", f"must be a positive number, got {v!r}",
-                                  "use e.g. C=1.0, tol=1e-3")
+                                  "use e.g. C=1.0, tol=1e-3, max_gram_mb=2048")
         v = self.ancestor_weight
         if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not float(v) >= 0:
             raise ConfigError("DiscriminativeForest.ancestor_weight", f"must be a number >= 0, got {v!r}",
@@ -508,13 +635,6 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
             raise DataError(where, f"too few samples: class(es) {few} have a single trial; the forest scores "
                             "its splits on held-out trials and needs at least 2 trials of every class",
                             "record more trials of that class")
-        S = F.shape[2]
-        need = ((S * (S + 1)) // 2) ** 2 * m * m * 4
-        if need > GRAM_MAX_BYTES:
-            m_max = int(np.sqrt(GRAM_MAX_BYTES / (((S * (S + 1)) // 2) ** 2 * 4)))
-            raise DataError(where, f"{m} trials need {need / 2**30:.1f} GB of shared patch Gram matrices "
-                            f"(the limit is {GRAM_MAX_BYTES / 2**30:.0f} GB, i.e. about {m_max} trials)",
-                            "train the forest on a subset of the trials, or use the SVM detector")
         ss = np.random.SeedSequence(None if self.random_state is None else int(self.random_state))
         rngs = [np.random.default_rng(s) for s in ss.spawn(int(self.n_estimators))]
         # BLAS on one thread: the Gram products then round the same way on every machine load, so a
@@ -536,9 +656,9 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
     def _fit_oob(self, F: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
         rt = self.runtime_
-        nodes, _ = rt._paths(integral_maps(F))
-        val = rt.value[rt._leaves(nodes)]  # (m, T, k)
         oob = ~inbag.T  # (m, T)
+        nodes, _ = rt._paths(integral_maps(F), active=oob)  # only the ~37 % of pairs that count
+        val = rt.value[rt._leaves(nodes)]  # (m, T, k)
         n_oob = oob.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             P = (val * oob[:, :, None]).sum(axis=1) / n_oob[:, None]
@@ -602,7 +722,9 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
     # -- plain arrays (model bundle)
     _PARAMS = ("n_estimators", "max_depth", "min_samples_split", "n_patches", "node_folds", "C", "ancestor_weight",
-               "bootstrap", "oob_score", "grid_size", "tol", "random_state")
+               "bootstrap", "oob_score", "grid_size", "tol", "random_state", "max_node_samples", "max_gram_mb")
+    #: parameters added after the first bundles: optional in the arrays (the default when absent)
+    _LATER = ("max_node_samples", "max_gram_mb")
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The fitted forest as plain numpy arrays (``viewsel.forest/1``; no object dtype, no pickle).
@@ -619,7 +741,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
                 v = -1 if v is None else int(v)
             elif name in ("bootstrap", "oob_score"):
                 v = bool(v)
-            elif name in ("C", "ancestor_weight", "tol"):
+            elif name in ("C", "ancestor_weight", "tol", "max_gram_mb"):
                 v = float(v)
             else:
                 v = int(v)
@@ -634,7 +756,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         Raises:
             BundleError: a key is missing, a shape or value is inconsistent.
         """
-        keys = _ARRAY_KEYS + ("channel_scale",) + tuple(f"param_{p}" for p in cls._PARAMS)
+        keys = _ARRAY_KEYS + ("channel_scale",) + tuple(f"param_{p}" for p in cls._PARAMS if p not in cls._LATER)
         check_forest_arrays(d, classes, n_channels, where, keys=keys)
 
     @classmethod
@@ -647,6 +769,8 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         cls.check_arrays(d)
         kw: dict[str, Any] = {}
         for name in cls._PARAMS:
+            if name in cls._LATER and f"param_{name}" not in d:
+                continue
             v = np.asarray(d[f"param_{name}"]).item()
             if name == "random_state":
                 v = None if int(v) < 0 else int(v)

@@ -123,6 +123,105 @@ def balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solver
+def _in_up(a: np.ndarray, C: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """libsvm's I_up: y = +1 and alpha < C, or y = -1 and alpha > 0."""
+    return (pos & (a < C)) | (~pos & (a > 0))  # np.where on masks is ~8x slower here
+
+
+def _in_low(a: np.ndarray, C: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """libsvm's I_low: y = +1 and alpha > 0, or y = -1 and alpha < C."""
+    return (pos & (a > 0)) | (~pos & (a < C))
+
+
+def _curvatures(K: np.ndarray, diag: np.ndarray) -> np.ndarray:
+    """libsvm's pair curvatures ``K_ii + K_tt - 2 K_it`` of every Gram matrix (B, n, n), computed
+    once with the same arithmetic the solver used per iteration; TAU where <= 0 and on the diagonal
+    (``K_ii + K_ii - 2 K_ii`` is exactly 0)."""
+    Q = diag[:, :, None] + diag[:, None, :]
+    Q -= 2.0 * K
+    Q[Q <= 0] = _TAU
+    idx = np.arange(K.shape[1])
+    Q[:, idx, idx] = _TAU
+    return Q
+
+
+def _gradient(a: np.ndarray, C: np.ndarray, pos: np.ndarray, U: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """F from its masked copies (every real entry is in I_up, where U = F, or in I_low, where L = F)."""
+    up = _in_up(a, C, pos)
+    return np.where(up, U, L)
+
+
+def _smo_loop(K: np.ndarray, Q: np.ndarray, U: np.ndarray, L: np.ndarray, a: np.ndarray, alpha: np.ndarray, F: np.ndarray,
+              act: np.ndarray, k_act: np.ndarray, y_act: np.ndarray, C_act: np.ndarray, pos_act: np.ndarray,
+              r: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The SMO iterations of :func:`smo`; fills ``alpha`` and ``F`` row by row as problems converge.
+
+    Returns ``(alpha, F, act)``: ``act`` lists the problems still running after ``max_iter``.
+    """
+    # A converged problem is recorded at once and then frozen (its step is 0, so its alpha never
+    # moves again); the working arrays are compacted only once an eighth of their rows are frozen.
+    live = np.ones(act.size, dtype=bool)
+    for _ in range(max_iter):
+        i = np.argmax(U, axis=1)
+        Fi = U[r, i]
+        F_low_min = L.min(axis=1)
+        going = ((Fi - F_low_min) >= tol) & live
+        if not going.all():
+            done = np.flatnonzero(live & ~going)
+            if done.size:
+                alpha[act[done]] = a[done]
+                F[act[done]] = _gradient(a[done], C_act[done], pos_act[done], U[done], L[done])
+                live[done] = False
+            keep = np.flatnonzero(live)
+            if keep.size == 0:
+                return alpha, F, keep
+            if 8 * (live.size - keep.size) >= live.size:
+                act, k_act, y_act, C_act, pos_act = act[keep], k_act[keep], y_act[keep], C_act[keep], pos_act[keep]
+                a, U, L, i, Fi = a[keep], U[keep], L[keep], i[keep], Fi[keep]
+                r = np.arange(act.size)
+                live = np.ones(act.size, dtype=bool)
+        quad = Q[k_act, i, :]
+        # gd = Fi - F on I_low (there L = F); off I_low it is about -_FAR. libsvm picks j among I_low
+        # with gd > 0, minimising -gd^2 / quad, i.e. maximising gd^2 / quad: clipping gd at 0 gives
+        # every other entry 0, below every candidate's strictly positive value (a running problem
+        # has one with gd >= tol), so the argmax is libsvm's j
+        gd = Fi[:, None] - L
+        np.maximum(gd, 0.0, out=gd)
+        np.multiply(gd, gd, out=gd)
+        gd /= quad
+        j = np.argmax(gd, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # frozen rows (their step is set to 0 below)
+            t_star = (Fi - L[r, j]) / quad[r, j]
+        yi, yj = y_act[r, i], y_act[r, j]
+        ai, aj = a[r, i], a[r, j]
+        Ci, Cj = C_act[r, i], C_act[r, j]
+        ub_i = np.where(yi > 0, Ci - ai, ai)
+        ub_j = np.where(yj > 0, aj, Cj - aj)
+        t = np.minimum(t_star, np.minimum(ub_i, ub_j))
+        if not live.all():
+            t = np.where(live, t, 0.0)
+        a[r, i] = np.where(t >= ub_i, np.where(yi > 0, Ci, 0.0), ai + yi * t)
+        a[r, j] = np.where(t >= ub_j, np.where(yj > 0, 0.0, Cj), aj - yj * t)
+        step = K[k_act, i, :]
+        step -= K[k_act, j, :]
+        step *= t[:, None]
+        U -= step
+        L -= step
+        # re-mask the two moved entries (i != j; F there is whichever of U, L is unmasked)
+        ij = np.stack((i, j), axis=1)
+        rr = r[:, None]
+        Uij = U[rr, ij]
+        Ft = np.where(Uij > -_FAR, Uij, L[rr, ij])
+        at, Ct, pt = a[rr, ij], C_act[rr, ij], pos_act[rr, ij]
+        U[rr, ij] = Ft - (~_in_up(at, Ct, pt)) * _FAR
+        L[rr, ij] = Ft + (~_in_low(at, Ct, pt)) * _FAR
+    else:
+        act, a, C_act, pos_act, U, L = act[live], a[live], C_act[live], pos_act[live], U[live], L[live]
+        alpha[act] = a
+        F[act] = _gradient(a, C_act, pos_act, U, L)
+    return alpha, F, act
+
+
 def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
          tol: float, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Solve a batch of C-SVM duals (libsvm's SMO, second-order working set selection).
@@ -153,62 +252,23 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     act = np.arange(P)
     k_act = np.asarray(kof, dtype=np.intp).copy()
     a = alpha.copy()
-    Fa = F.copy()
     y_act = y.astype(np.float64)
     C_act = Cb.astype(np.float64)
     pos_act = y_act > 0
-    dg = diag[k_act]
     r = np.arange(P)
-    # Masked entries get a -/+ _FAR sentinel instead of -/+inf: they are never selected while the
-    # set has a member, and a problem whose set is empty stops (its gap is < 0) either way, so the
-    # iterates are exactly libsvm's; arithmetic masking is ~10x faster than np.where here.
-    neg_act = ~pos_act
-    for _ in range(max_iter):
-        below_C = a < C_act
-        above_0 = a > 0
-        up = (pos_act & below_C) | (neg_act & above_0)
-        low = (pos_act & above_0) | (neg_act & below_C)
-        F_up = Fa - (~up) * _FAR
-        i = np.argmax(F_up, axis=1)
-        Fi = F_up[r, i]
-        F_low_min = (Fa + (~low) * _FAR).min(axis=1)
-        going = (Fi - F_low_min) >= tol
-        if not going.all():
-            done = ~going
-            alpha[act[done]] = a[done]
-            F[act[done]] = Fa[done]
-            keep = np.flatnonzero(going)
-            if keep.size == 0:
-                act = keep
-                break
-            act, k_act, y_act, C_act, pos_act, neg_act, dg = (act[keep], k_act[keep], y_act[keep], C_act[keep],
-                                                              pos_act[keep], neg_act[keep], dg[keep])
-            a, Fa, low, i, Fi = a[keep], Fa[keep], low[keep], i[keep], Fi[keep]
-            r = np.arange(act.size)
-        Ki = K[k_act, i, :]
-        Kii = dg[r, i]
-        quad = Kii[:, None] + dg - 2.0 * Ki
-        quad[r, i] = _TAU  # K_ii + K_ii - 2 K_ii is exactly 0
-        nonpos = quad <= 0
-        if nonpos.any():
-            quad[nonpos] = _TAU
-        gd = Fi[:, None] - Fa
-        obj = -(gd * gd) / quad + (~(low & (gd > 0))) * _FAR
-        j = np.argmin(obj, axis=1)
-        t_star = gd[r, j] / quad[r, j]
-        yi, yj = y_act[r, i], y_act[r, j]
-        ai, aj = a[r, i], a[r, j]
-        Ci, Cj = C_act[r, i], C_act[r, j]
-        ub_i = np.where(yi > 0, Ci - ai, ai)
-        ub_j = np.where(yj > 0, aj, Cj - aj)
-        t = np.minimum(t_star, np.minimum(ub_i, ub_j))
-        a[r, i] = np.where(t >= ub_i, np.where(yi > 0, Ci, 0.0), ai + yi * t)
-        a[r, j] = np.where(t >= ub_j, np.where(yj > 0, 0.0, Cj), aj - yj * t)
-        Kj = K[k_act, j, :]
-        Fa -= t[:, None] * (Ki - Kj)
-    else:
-        alpha[act] = a
-        F[act] = Fa
+    Q = _curvatures(K, diag)
+    # The gradient is kept twice, masked: U = F where t is in libsvm's I_up set, else -_FAR; L = F
+    # where t is in I_low, else +_FAR (a -/+ _FAR sentinel instead of -/+inf: never selected while
+    # the set has a member, and a problem whose set is empty stops, its gap being < 0, either way).
+    # Both take the same gradient step, so their unmasked entries are F bit for bit, and a masked
+    # entry stays exactly -/+_FAR (|step| << ulp(_FAR)); only the two entries an iteration moves can
+    # change set, so only they are re-masked. The iterates are exactly libsvm's (and exactly those of
+    # recomputing the masks every iteration), at about half the passes over the (P, n) arrays.
+    U = F - (~_in_up(a, C_act, pos_act)) * _FAR
+    L = F + (~_in_low(a, C_act, pos_act)) * _FAR
+
+    alpha, F, act = _smo_loop(K, Q, U, L, a, alpha, F, act, k_act, y_act, C_act, pos_act, r, tol, max_iter)
+    if act.size:
         warnings.warn(f"SVM solver stopped after {max_iter} iterations with {act.size} problem(s) "
                       f"not converged to tol={tol}", ConvergenceWarning, stacklevel=3)
     # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval.

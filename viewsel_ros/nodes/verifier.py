@@ -14,8 +14,8 @@ set /viewsel_verifier configure``). The states:
   here: while inactive or active a change is refused with the reason), so one process verifies
   with one bundle per task.
 * **configure** (→ inactive) — the bundle is loaded and validated (``load_model``: checksums,
-  arrays, views), the backbone runs once (the first verification does not pay onnxruntime's first
-  run), the bundle's parameters ``mode``, ``max_views``, ``max_miss_rate`` are declared with the
+  arrays, views), one synthetic image runs through every stage (backbone, novelty, ranking,
+  detectors: the first verification does not pay onnxruntime's first run), the bundle's parameters ``mode``, ``max_views``, ``max_miss_rate`` are declared with the
   bundle's defaults and checks (values given at start, ``-p`` or a parameter file, apply at every
   configure), the ``verdict``, ``ocv_pose``, ``view_markers`` (and ``heatmap``) lifecycle publishers
   are created. A bad bundle or value fails the transition: the one-line reason is logged (error)
@@ -59,9 +59,16 @@ Contract while active (names are relative, so a namespace or ``-r`` remapping mo
   ``on_uncertain:=abstain``), STALE = could not verify; message = the outcome class
   (OK/ERROR) or the reason (WARN/STALE); values ``trial outcome confidence iov ocv views_used
   latency_ms wait_ms model_ms mode ranking p_<class>... [reason] [faults] decided_by
-  [max_miss_rate risk_level success_threshold] rig cnn_images
-  stamp_<view>...`` (``latency_ms`` = trigger arrival → verdict; ``wait_ms`` = the part spent
-  waiting for pose answers and fresh images; ``model_ms`` = the part spent in the model;
+  [max_miss_rate risk_level success_threshold] rig cnn_images stage_<name>_ms...
+  stamp_<view>...`` (``latency_ms`` = from the trigger's arrival — the middleware's reception of
+  the ``task_done``, the service callback for ``verify`` — to just before the verdict is published;
+  ``wait_ms`` = the part spent waiting for the world: per view, from the request (the pose call on a
+  moving camera, the start of the wait for an image on a fixed rig) to the middleware's reception of
+  the image that counts (0 when it was there already), or to the view's failure; ``latency_ms -
+  wait_ms`` is the processing, split into ``stage_<name>_ms``: ``hops`` (from an image's arrival to
+  the verification resuming with it: the executor), ``decode``, the model's ``prepare``,
+  ``features``, ``novelty``, ``rank``, ``classify``, ``conclude`` (``VerifierModel.timings``) and
+  ``publish`` (from the conclusion to the message built); ``model_ms`` = the part spent in the model;
   ``cnn_images`` = images through the CNN; ``stamp_<view>`` = the header stamp, ns, of the image
   used for that view, ``receipt_<view>`` = when it arrived, ns of the node's clock; ``queued_ms``,
   for a trigger that was queued, the time it waited for the previous verification, part of
@@ -69,7 +76,8 @@ Contract while active (names are relative, so a namespace or ``-r`` remapping mo
   level stand, the ``verify`` answer ends with `` warning: <text>``, the log line is a warning and
   ``/diagnostics`` goes WARN until a verdict without one);
 * publishes ``ocv_pose`` (``geometry_msgs/msg/PoseStamped``) each time a view becomes the OCV
-  candidate (before its image is asked for; again if it fails and the next one takes its place);
+  candidate (before its image is waited for — on a moving camera right after its pose request is
+  sent, so that it goes out while the camera moves; again if it fails and the next one takes its place);
 * publishes ``heatmap`` (``sensor_msgs/msg/Image``, ``rgb8``, reliable, depth 1) — forest bundles
   only (an SVM has no heat map: no publisher is created) and while ``publish_heatmap`` is true: per
   verdict with an OCV, the forest's heat map of the OCV image for the class it predicted, drawn over
@@ -141,7 +149,9 @@ rest bounds the backlog.
 
 Parameters (validated at start and on every runtime change; a bad value is refused with the
 reason; ``read_only`` ones need a restart): ``model_dir`` (required to configure; changed only while
-unconfigured), ``autostart`` (true, read only), ``pair_window_s`` (2; 0 = never pair), ``mode``
+unconfigured), ``autostart`` (true, read only), ``providers`` (``cpu``; a comma list of ``cpu``,
+``cuda``, ``tensorrt`` in order of preference, checked at configure, read only), ``pair_window_s``
+(2; 0 = never pair), ``mode``
 (``active``|``static``; default: the bundle's choice — active when ``train`` chose active or
 active+fallback, else static; ``active`` is refused for a bundle without an IOV), ``camera_topic`` (read only; empty = fixed rig),
 ``image_type`` (``raw``|``compressed``: the type of the views that do not say, read only),
@@ -164,7 +174,9 @@ fails ``configure`` (a bad value of any other parameter still stops the start).
 Threading: every callback may run in a ``SingleThreadedExecutor`` (what ``main`` uses); the
 verification is an ``async def`` coroutine that awaits rclpy futures (pose answers, images) with
 steady-clock deadline timers (``ros.wait_for``), so the executor keeps receiving images meanwhile.
-Inference (~10 ms per image) runs in the executor thread. The heat map is a task of the executor
+Inference (~15 ms per image) runs in the executor thread, with onnxruntime's intra-op threads =
+the cores this process may use (``runtime.model.default_threads``); configure runs one synthetic
+image through every stage (``VerifierModel.warm_up``). The heat map is a task of the executor
 created after the verdict is published; the verification counts as running until it is drawn, so the
 model is used by one verification (or its heat map) at a time, with any executor.
 """
@@ -194,10 +206,11 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from viewsel_ros.bundle import load_model
+from viewsel_ros.vision.backbone import parse_providers
 from viewsel_ros.contract import COMPRESSED_TYPE, IMAGE_TYPE, topic_image_type
 from viewsel_ros.runtime.freshness import (CLOCK_WAIT, DEFAULT_MAX_AGE_S, REFUSE, STAMP_SOURCES, WAIT, Freshness,
                                            Judgement, clock_running)
-from viewsel_ros.runtime.model import VerifierModel
+from viewsel_ros.runtime.model import VerifierModel, default_threads
 from viewsel_ros.errors import ConfigError, ImageError, ViewselError
 from viewsel_ros.runtime.verify import (ERROR, MODES, OK, ON_UNCERTAIN, STALE, WARN, AcquireFailed, Verdict, stale,
                                         verify, verify_answer)
@@ -233,7 +246,7 @@ class _Camera:
 
     topic: str
     lock: threading.Lock = field(default_factory=threading.Lock)
-    #: (header stamp ns, receipt ns on the node's clock, message), oldest first
+    #: (header stamp ns, receipt ns on the node's clock, message, arrival: perf_counter s), oldest first
     buffer: deque = field(default_factory=lambda: deque(maxlen=5))
     waiters: list = field(default_factory=list)  # of _Waiter
     count: int = 0
@@ -286,7 +299,13 @@ class _Settings:
 class _Record:
     """What one verification's ``acquire`` calls measured."""
 
+    #: waiting for the world: per view from the request (pose call, or the image wait) to the arrival
+    #: of the image that counts (the middleware's reception time), or to the view's failure
     wait_s: float = 0.0
+    #: from an image's arrival (or the start of the wait, if later) to the verification resuming with it
+    hops_s: float = 0.0
+    #: message -> RGB array
+    decode_s: float = 0.0
     stamps: dict[str, int] = field(default_factory=dict)
     service_missing: str = ""
     #: per view the decoded RGB image and its header frame_id (the OCV's heat map is drawn on it)
@@ -296,6 +315,8 @@ class _Record:
     receipts: dict[str, int] = field(default_factory=dict)
     #: set when use_sim_time is true and no /clock came: the verification's reason
     clock_missing: str = ""
+    #: a moving camera's OCV candidate whose pose is published once its pose request is sent
+    ocv_pending: str = ""
 
 
 @dataclass(eq=False)
@@ -535,6 +556,10 @@ class VerifierNode(LifecycleNode):
         autostart = declare(self, "autostart", True, "Configure and activate at start (false: start unconfigured, "
                             "for a lifecycle manager: ros2 lifecycle set <node> configure).", read_only=True,
                             check=boolean, dynamic_typing=True)
+        declare(self, "providers", "cpu", "onnxruntime execution providers of the backbone, a comma list in "
+                "order of preference: cpu, cuda, tensorrt (e.g. cuda,cpu; the CPU is always the last fallback). "
+                "Checked at configure against the installed onnxruntime.", read_only=True, check=a_string,
+                dynamic_typing=True)
         declare(self, "pair_window_s", DEFAULT_PAIR_WINDOW_S, "A verify call this many seconds or less after a "
                 "task_done is answered with that trial's verdict (no second verification); 0 = never.",
                 check=checks["pair_window_s"], dynamic_typing=True)
@@ -624,13 +649,15 @@ class VerifierNode(LifecycleNode):
     def _load(self) -> None:
         """configure: the bundle loaded and validated, the backbone warmed, the bundle's parameters
         declared, the publishers created (undone by :meth:`_unload`)."""
-        self.model = load_model(self.model_dir)
+        providers = str(self.get_parameter("providers").value)
+        parse_providers(providers, where="parameter 'providers'")  # unknown / not installed: one line naming both
+        # intra-op threads = the cores this process may use (runtime.model.default_threads)
+        self.model = load_model(self.model_dir, threads=default_threads(), providers=providers)
         self._novelty_seen = {}  # a new bundle: its views' novelty history starts afresh
         bundle = self.model.bundle
-        # one forward pass now, so that the first verification does not pay onnxruntime's first run
-        warm = self.model.backbone.empty_batch(1)
-        warm[:] = 0.0
-        self.model.backbone.run(warm)
+        # one synthetic image through every stage now (backbone, novelty, ranking, detectors), so that
+        # the first verification pays none of onnxruntime's or numpy's first-call allocations
+        self.model.warm_up()
         self.views_config = bundle.views
         n_views = len(self.model.views)
 
@@ -684,6 +711,12 @@ class VerifierNode(LifecycleNode):
         """activate: the camera subscriptions, the pose client, ``task_done`` and ``verify`` (undone
         by :meth:`_disconnect`)."""
         qos = self._camera_qos
+        # the triggers first: rclpy's executor takes ready entities in creation order, so a task_done that
+        # arrives with a burst of camera images is dispatched before them (not after every image's copy)
+        self._trigger_sub = self.create_subscription(Header, "task_done", self._on_task_done, EVENT_QOS,
+                                                     callback_group=self._trigger_group)  # (msg, info)
+        self._verify_srv = self.create_service(Trigger, "verify", self._on_verify,
+                                               callback_group=self._trigger_group)
         # per topic its message type: the view's `compressed`, else <base>/compressed, else image_type
         types = ({self._camera_topic: (topic_image_type(self._camera_topic, None, self._default_type), None)}
                  if self.moving else
@@ -698,10 +731,6 @@ class VerifierNode(LifecycleNode):
             except Exception as exc:  # rclpy's InvalidServiceNameException and relatives
                 raise ValueError(f"parameter 'pose_service' = {self._pose_service!r}: not a valid service name "
                                  f"({exc})") from None
-        self._trigger_sub = self.create_subscription(Header, "task_done", self._on_task_done, EVENT_QOS,
-                                                     callback_group=self._trigger_group)
-        self._verify_srv = self.create_service(Trigger, "verify", self._on_verify,
-                                               callback_group=self._trigger_group)
 
     def _disconnect(self) -> None:
         """deactivate: no camera subscription (nothing received, nothing decoded), no pose client, no
@@ -754,7 +783,7 @@ class VerifierNode(LifecycleNode):
         events = SubscriptionEventCallbacks(incompatible_qos=lambda e, c=cam: self._on_incompatible(c, "QoS", e),
                                             incompatible_type=lambda e, c=cam: self._on_incompatible(c, "type", e))
         try:
-            cam.sub = self.create_subscription(cam.msg_type, topic, lambda m, c=cam: self._on_image(c, m), qos,
+            cam.sub = self.create_subscription(cam.msg_type, topic, lambda m, i, c=cam: self._on_image(c, m, i), qos,
                                                callback_group=self._io_group, event_callbacks=events)
         except Exception as exc:  # InvalidTopicNameException and relatives
             raise ValueError(f"camera topic {topic!r} is not a valid topic name ({exc})") from None
@@ -805,7 +834,8 @@ class VerifierNode(LifecycleNode):
                          on_uncertain=str(self.get_parameter("on_uncertain").value))
 
     # ------------------------------------------------------------------ cameras
-    def _on_image(self, cam: _Camera, msg: Any) -> None:
+    def _on_image(self, cam: _Camera, msg: Any, info: Any = None) -> None:
+        arrival = _arrival(info)
         stamp = stamp_ns(msg.header.stamp)
         receipt = now_ns(self)
         with cam.lock:
@@ -813,7 +843,7 @@ class VerifierNode(LifecycleNode):
             cam.last_rx = time.monotonic()
             cam.last_stamp = stamp
             cam.last_receipt = receipt
-            cam.buffer.append((stamp, receipt, msg))
+            cam.buffer.append((stamp, receipt, msg, arrival))
             ready = []
             for w in list(cam.waiters):
                 judgement = w.rule.judge(stamp, receipt, w.since, receipt)
@@ -823,25 +853,26 @@ class VerifierNode(LifecycleNode):
                 cam.waiters.remove(w)
                 ready.append((w, judgement))
         for w, judgement in ready:
-            w.future.set_result((judgement, stamp, receipt, msg))
+            w.future.set_result((judgement, stamp, receipt, msg, arrival))
 
     def _on_incompatible(self, cam: _Camera, what: str, event: Any) -> None:
         cam.incompatible = f"incompatible {what} with a publisher ({event})"
         self.get_logger().warning(f"{cam.topic}: {cam.incompatible}")
 
     async def _fresh_image(self, cam: _Camera, since_ns: int, timeout_s: float, rec: _Record,
-                           after: str, rule: Freshness) -> tuple[int, int, Any]:
+                           after: str, rule: Freshness) -> tuple[int, int, Any, float]:
         """The first message on ``cam`` that counts by ``rule`` against ``since_ns`` (the oldest one
-        buffered, or the first to come): ``(header stamp, receipt, message)``. A refused image (stamp
+        buffered, or the first to come): ``(header stamp, receipt, message, arrival)`` (arrival:
+        ``time.perf_counter()`` when the middleware received it). A refused image (stamp
         0, stamped in the future) or none within ``timeout_s`` raises AcquireFailed with the reason."""
         fut: Future | None = None
         now = now_ns(self)
         with cam.lock:
             hit = None
-            for stamp, receipt, msg in cam.buffer:
+            for stamp, receipt, msg, arrival in cam.buffer:
                 judgement = rule.judge(stamp, receipt, since_ns, now)
                 if judgement.kind != WAIT:
-                    hit = (judgement, stamp, receipt, msg)
+                    hit = (judgement, stamp, receipt, msg, arrival)
                     break
             count0 = cam.count
             if hit is None:
@@ -850,21 +881,19 @@ class VerifierNode(LifecycleNode):
                 cam.waiters.append(waiter)
         if hit is None:
             assert fut is not None
-            t = time.perf_counter()
             try:
                 done = await wait_for(self, fut, timeout_s, self._io_group)
             finally:
-                rec.wait_s += time.perf_counter() - t
                 with cam.lock:
                     if waiter in cam.waiters:
                         cam.waiters.remove(waiter)
             if not done:
                 raise AcquireFailed(self._no_image_reason(cam, waiter, timeout_s, after, count0))
             hit = fut.result()
-        judgement, stamp, receipt, msg = hit
+        judgement, stamp, receipt, msg, arrival = hit
         if judgement.kind == REFUSE:
             raise AcquireFailed(f"refused the image on {cam.topic}: {judgement.why}")
-        return stamp, receipt, msg
+        return stamp, receipt, msg, arrival
 
     def _no_image_reason(self, cam: _Camera, waiter: _Waiter, timeout_s: float, after: str, count0: int) -> str:
         with cam.lock:
@@ -905,18 +934,38 @@ class VerifierNode(LifecycleNode):
 
     # ------------------------------------------------------------------ acquiring a view
     async def _acquire(self, view: str, trigger_ns: int, s: _Settings, rec: _Record) -> Any:
+        """``view``'s image that counts, as RGB. The time from the request (the pose call, or the start
+        of the wait for an image) to the arrival of that image is waiting for the world
+        (``rec.wait_s``: the whole of it for a view that fails); from its arrival (or the start, if it
+        was there already) to this coroutine resuming is the executor's (``rec.hops_s``), then the
+        decoding (``rec.decode_s``): both are processing."""
         cam = self._view_camera[view]
-        if self.moving:
-            answered = await self._move_camera(view, s, rec)
-            since, timeout = answered + int(s.settle_s * 1e9), s.settle_s + s.image_timeout_s
-            after = "the pose answer" + (f" + settle_s {s.settle_s:g} s" if s.settle_s else "")
-        else:
-            since, timeout, after = trigger_ns, s.image_timeout_s, "the trigger"
-        stamp, receipt, msg = await self._fresh_image(cam, since, timeout, rec, after, s.freshness)
+        start = time.perf_counter()
+        try:
+            if self.moving:
+                answered = await self._move_camera(view, s, rec)
+                since, timeout = answered + int(s.settle_s * 1e9), s.settle_s + s.image_timeout_s
+                after = "the pose answer" + (f" + settle_s {s.settle_s:g} s" if s.settle_s else "")
+            else:
+                since, timeout, after = trigger_ns, s.image_timeout_s, "the trigger"
+            stamp, receipt, msg, arrival = await self._fresh_image(cam, since, timeout, rec, after, s.freshness)
+        except AcquireFailed:
+            rec.wait_s += time.perf_counter() - start
+            raise
+        finally:
+            self._flush_ocv_pose(rec)  # a view that failed before its pose request was sent
+        resumed = time.perf_counter()
+        ready = min(max(start, arrival), resumed)
+        rec.wait_s += ready - start
+        rec.hops_s += resumed - ready
         try:
             rgb = image_to_rgb(msg, where=f"{cam.topic} ({view})")
+            # read-only: the model then knows it unchanged when asked again (no checksum: VerifierModel)
+            rgb.flags.writeable = False
         except ImageError as exc:
             raise AcquireFailed(f"undecodable image on {cam.topic}: {exc.problem}") from None
+        finally:
+            rec.decode_s += time.perf_counter() - resumed
         rec.stamps[view] = stamp
         rec.receipts[view] = receipt
         rec.images[view] = rgb
@@ -930,23 +979,21 @@ class VerifierNode(LifecycleNode):
         name = client.service_name
         if rec.service_missing:
             raise AcquireFailed(rec.service_missing)
-        t = time.perf_counter()
-        try:
+        t = time.perf_counter()  # (the caller, _acquire, counts all of this as waiting for the world)
+        if not client.service_is_ready():
+            grace = min(s.pose_timeout_s, SERVICE_GRACE_S)
+            while not client.service_is_ready() and time.perf_counter() - t < grace:
+                await sleep(self, 0.05, self._io_group)
             if not client.service_is_ready():
-                grace = min(s.pose_timeout_s, SERVICE_GRACE_S)
-                while not client.service_is_ready() and time.perf_counter() - t < grace:
-                    await sleep(self, 0.05, self._io_group)
-                if not client.service_is_ready():
-                    rec.service_missing = f"pose service {name} is not available (no server)"
-                    raise AcquireFailed(rec.service_missing)
-            pose = self.model.pose(view)
-            req = GetPlan.Request()
-            req.goal = pose_stamped(pose, self.views_config.frame_id, now_ns(self))
-            req.tolerance = 0.0
-            fut = client.call_async(req)
-            done = await wait_for(self, fut, s.pose_timeout_s, self._io_group)
-        finally:
-            rec.wait_s += time.perf_counter() - t
+                rec.service_missing = f"pose service {name} is not available (no server)"
+                raise AcquireFailed(rec.service_missing)
+        pose = self.model.pose(view)
+        req = GetPlan.Request()
+        req.goal = pose_stamped(pose, self.views_config.frame_id, now_ns(self))
+        req.tolerance = 0.0
+        fut = client.call_async(req)
+        self._flush_ocv_pose(rec)  # the OCV's pose goes out while the camera moves
+        done = await wait_for(self, fut, s.pose_timeout_s, self._io_group)
         if not done:
             client.remove_pending_request(fut)
             fut.cancel()
@@ -957,12 +1004,26 @@ class VerifierNode(LifecycleNode):
             raise AcquireFailed(f"unreachable: pose service {name} answered an empty plan")
         return now_ns(self)
 
-    def _on_choice(self, view: str, role: str) -> None:
+    def _on_choice(self, view: str, role: str, rec: _Record | None = None) -> None:
+        """The OCV candidate's pose on ``ocv_pose``: now on a fixed rig; on a moving camera right after
+        its pose request is sent (:meth:`_move_camera`), so that publishing overlaps the motion."""
         if role != "ocv":
             return
+        if self.moving and rec is not None:
+            rec.ocv_pending = view
+            return
+        self._publish_ocv_pose(view)
+
+    def _publish_ocv_pose(self, view: str) -> None:
         pose = self.model.pose(view)
         if pose is not None:
             self._ocv_pub.publish(pose_stamped(pose, self.views_config.frame_id, now_ns(self)))
+
+    def _flush_ocv_pose(self, rec: _Record) -> None:
+        """Publish the OCV pose :meth:`_on_choice` left for the moving camera's request (if any)."""
+        view, rec.ocv_pending = rec.ocv_pending, ""
+        if view:
+            self._publish_ocv_pose(view)
 
     # ------------------------------------------------------------------ triggers
     def _next_trial(self, prefix: str) -> str:
@@ -970,8 +1031,8 @@ class VerifierNode(LifecycleNode):
             self._counter += 1
             return f"{prefix}_{self._counter:04d}"
 
-    async def _on_task_done(self, msg: Header) -> None:
-        t0 = time.perf_counter()
+    async def _on_task_done(self, msg: Header, info: Any) -> None:
+        t0 = _arrival(info)  # the trigger's arrival: from the middleware's reception, not the callback
         trial = msg.frame_id.strip() or self._next_trial("trial")
         pairing = _Pairing(trial, time.monotonic(), Future())
         with self._lock:
@@ -1058,7 +1119,7 @@ class VerifierNode(LifecycleNode):
                 verdict = stale(trial, str(self.get_parameter("mode").value),
                                 f"internal error: {type(exc).__name__}: {exc}", t0)
             try:
-                self._publish_verdict(verdict)
+                self._publish_verdict(verdict, t0=t0)
             except Exception:  # e.g. the context is shutting down: say so, do not crash the executor
                 self.get_logger().error(f"trial {trial}: verdict not published\n{traceback.format_exc()}")
             try:
@@ -1099,10 +1160,12 @@ class VerifierNode(LifecycleNode):
             trigger_ns = now_ns(self)
 
         verdict = await verify(self.model, acquire, trial=trial, mode=s.mode, min_confidence=s.min_confidence,
-                               max_views=s.max_views or None, t0=t0, on_choice=self._on_choice,
+                               max_views=s.max_views or None, t0=t0,
+                               on_choice=lambda view, role: self._on_choice(view, role, rec),
                                max_miss_rate=s.max_miss_rate, on_uncertain=s.on_uncertain,
                                check_novelty=bool(self.get_parameter("check_novelty").value))
         verdict.wait_ms = 1000 * rec.wait_s
+        verdict.stages_ms.update(hops=1000 * rec.hops_s, decode=1000 * rec.decode_s)
         verdict.extra["rig"] = "moving" if self.moving else "fixed"
         if cnn0 is not None:  # images that went through the CNN for this verdict
             verdict.extra["cnn_images"] = str(extractor.forward_images_ - cnn0)
@@ -1192,11 +1255,26 @@ class VerifierNode(LifecycleNode):
             self.stats["heatmaps"] += 1
 
     # ------------------------------------------------------------------ output
-    def _publish_verdict(self, verdict: Verdict, record: bool = True) -> None:
-        """Publish ``verdict``; ``record`` = it counts as the last verification (not a rejection)."""
+    def _publish_verdict(self, verdict: Verdict, record: bool = True, t0: float | None = None) -> None:
+        """Publish ``verdict``; ``record`` = it counts as the last verification (not a rejection).
+        With ``t0`` (the trigger's arrival) ``latency_ms`` is measured just before the message goes out
+        (the message built), and ``stage_publish_ms`` is the part after the verification concluded."""
         status = DiagnosticStatus(level=LEVELS[verdict.level], name=f"viewsel/{verdict.trial}",
                                   message=verdict.status_message, hardware_id=self.get_fully_qualified_name())
-        status.values = [KeyValue(key=k, value=v) for k, v in verdict.values().items()]
+        pairs = verdict.values()
+        if t0 is not None:
+            pairs.setdefault("stage_publish_ms", "")
+        kvs = [KeyValue(key=k, value=v) for k, v in pairs.items()]
+        if t0 is not None:
+            latency = 1000 * (time.perf_counter() - t0)
+            verdict.stages_ms["publish"] = max(0.0, latency - verdict.latency_ms)
+            verdict.latency_ms = latency
+            for kv in kvs:
+                if kv.key == "latency_ms":
+                    kv.value = f"{latency:.1f}"
+                elif kv.key == "stage_publish_ms":
+                    kv.value = f"{verdict.stages_ms['publish']:.2f}"
+        status.values = kvs
         self._verdict_pub.publish(status)
         if not record:
             self.get_logger().warning(f"trial {verdict.trial}: {verdict.message}")
@@ -1342,6 +1420,19 @@ class VerifierNode(LifecycleNode):
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         header = Header(stamp=ros.to_stamp(now_ns(self)))
         self._diag_pub.publish(DiagnosticArray(header=header, status=[status]))
+
+
+def _arrival(info: Any) -> float:
+    """When the middleware received a message, as ``time.perf_counter()``: from the subscription's
+    MessageInfo (``received_timestamp``, ns of the system clock); the time of the callback itself
+    when the middleware gives none (0) or one that does not fit (in the future, or > 10 s ago)."""
+    now = time.perf_counter()
+    received = info.get("received_timestamp", 0) if isinstance(info, dict) else 0
+    if received:
+        lag = (time.time_ns() - int(received)) / 1e9
+        if 0.0 <= lag < 10.0:
+            return now - lag
+    return now
 
 
 def _non_empty(v: Any) -> str:

@@ -128,8 +128,13 @@ def integral_maps(fmaps: np.ndarray) -> np.ndarray:
     """
     n, C, S, _ = fmaps.shape
     out = np.zeros((n, S + 1, S + 1, C), dtype=np.float64)
-    np.cumsum(np.cumsum(np.asarray(fmaps, dtype=np.float64).transpose(0, 2, 3, 1), axis=1), axis=2,
-              out=out[:, 1:, 1:, :])
+    out[:, 1:, 1:, :] = np.asarray(fmaps).transpose(0, 2, 3, 1)
+    # running sums row by row, then column by column, on contiguous channel vectors: the same
+    # additions in the same order as cumsum along each axis (bitwise equal), ~6x faster
+    for r in range(2, S + 1):
+        out[:, r, 1:] += out[:, r - 1, 1:]
+    for c in range(2, S + 1):
+        out[:, :, c] += out[:, :, c - 1]
     return out
 
 
@@ -327,15 +332,18 @@ class ForestRuntime:
         F, _ = self._maps(X)
         return self._paths(integral_maps(F))
 
-    def _paths(self, II: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _paths(self, II: np.ndarray, active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Paths of every image through every tree (``active`` (n, T) bool: only those pairs; the
+        others stay at their tree's root, undescended)."""
         n, T, L = II.shape[0], self.n_trees, self.max_depth
         nodes = np.full((n, T, L + 1), -1, dtype=np.intp)
         dec = np.full((n, T, L), np.nan)
         cur = np.broadcast_to(self.tree_root, (n, T)).copy()
         nodes[:, :, 0] = cur
+        go = None if active is None else np.asarray(active, dtype=bool)
         for j in range(L):
             s = self.split[cur]
-            ii, tt = np.nonzero(s >= 0)
+            ii, tt = np.nonzero(s >= 0) if go is None else np.nonzero((s >= 0) & go)
             if ii.size == 0:
                 break
             sp = s[ii, tt]

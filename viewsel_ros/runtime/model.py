@@ -7,10 +7,25 @@ the one fallback rule (:mod:`viewsel_ros.runtime.fallback`), ``heatmap`` explain
 verdict, ``novelty(view, image)`` says how unlike the view's training images an image is
 (:mod:`viewsel_ros.runtime.novelty`), ``verdict_confidence`` is the confidence a verdict reports
 (:mod:`viewsel_ros.runtime.verdict_calibration`). Needs only numpy, OpenCV and onnxruntime.
+
+**Per-stage timings** (:attr:`VerifierModel.timings`, seconds since :meth:`VerifierModel.reset_timings`;
+the verifier resets them per verification and publishes them, :mod:`viewsel_ros.runtime.verify`):
+``prepare`` (the cache key, the resize to the trained size, alignment), ``features`` (the crop and
+resize to the backbone's input, the backbone pass, the pooling: :class:`~viewsel_ros.vision.features.FeatureExtractor`),
+``novelty``, ``rank`` (the active selector's scores), ``classify`` (the view's detector),
+``conclude`` (the one fallback rule and the verdict calibration map). One image goes through the
+backbone once whatever asks for it (novelty, ranking, classifying, a heat map).
+
+**Threads.** onnxruntime's intra-op threads default to the cores this process may run on
+(:func:`default_threads`: ``os.sched_getaffinity``), inter-op 1, no spinning between runs
+(:class:`~viewsel_ros.vision.backbone.Backbone`). :meth:`VerifierModel.warm_up` runs one synthetic
+image through every stage, so the first verification pays no first-call allocation.
 """
 
 from __future__ import annotations
 
+import os
+import time
 import zlib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -20,7 +35,7 @@ import numpy as np
 
 from viewsel_ros.errors import BundleError
 from viewsel_ros.io.images import resize_to
-from viewsel_ros.runtime.active import ActiveRuntime
+from viewsel_ros.runtime.active import ActiveRuntime, rank_by_scores
 from viewsel_ros.runtime.fallback import fallback_step
 from viewsel_ros.runtime.forest import ForestRuntime
 from viewsel_ros.runtime.linear import LinearDetectorRuntime, decisions_to_index
@@ -34,7 +49,19 @@ from viewsel_ros.vision.overlay import backbone_box, overlay
 if TYPE_CHECKING:
     from viewsel_ros.bundle import Bundle
 
-__all__ = ["NEVER", "Outcome", "RankedView", "SuccessGate", "VerifierModel"]
+__all__ = ["NEVER", "STAGES", "Outcome", "RankedView", "SuccessGate", "VerifierModel", "default_threads"]
+
+#: The stages :attr:`VerifierModel.timings` measures (module docstring).
+STAGES = ("prepare", "features", "novelty", "rank", "classify", "conclude")
+
+
+def default_threads() -> int:
+    """onnxruntime intra-op threads for the verifier: the cores this process may run on (its CPU
+    affinity, so a container or ``taskset`` limit counts), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no sched_getaffinity (not Linux)
+        return max(1, os.cpu_count() or 1)
 
 #: The success threshold of a gate that is on but has no certified threshold: above any confidence,
 #: so no conclusion is called success (the miss rate is then 0, trivially within any bound).
@@ -94,16 +121,19 @@ class VerifierModel:
     Args:
         bundle: a loaded :class:`~viewsel_ros.bundle.Bundle` (:func:`viewsel_ros.bundle.load_model`
             loads a directory).
-        threads: onnxruntime intra-op threads.
+        threads: onnxruntime intra-op threads (None: :func:`default_threads`, the cores).
+        providers: the backbone's execution providers in order of preference (``"cpu"``,
+            ``"cuda,cpu"``, ...: :func:`viewsel_ros.vision.backbone.parse_providers`).
     """
 
-    def __init__(self, bundle: Bundle, threads: int = 2) -> None:
+    def __init__(self, bundle: Bundle, threads: int | None = 2, providers: str | list[str] = "cpu") -> None:
         if isinstance(bundle, (str, Path)):
             raise BundleError("VerifierModel", f"takes a loaded bundle, not the path {str(bundle)!r}",
                               "use viewsel_ros.bundle.load_model(path) (or VerifierModel(Bundle.load(path)))")
         self.bundle = bundle
         b = self.bundle
-        self.backbone = Backbone(get_spec(b.backbone["name"]), threads=threads)
+        self.backbone = Backbone(get_spec(b.backbone["name"]), threads=default_threads() if threads is None else threads,
+                                 providers=providers)
         self.iov_kind = str(b.selection.get("iov_features", b.feature_kind))
         #: per view the novelty scorer (empty: the bundle has none and the check is skipped)
         self._novelty = {v: NoveltyScorer.from_arrays(a, where=f"novelty/{v}") for v, a in b.novelty.items()}
@@ -117,6 +147,9 @@ class VerifierModel:
         self._active = ActiveRuntime.from_arrays(b.active) if b.active else None
         self._rois = {v.name: v.roi for v in b.views.views}
         self._names = b.views.names
+        # fixed for the bundle's life: asked for several times per verification
+        self._iov = (self._names[self._active.iov] if self._active is not None and self._active.needs_iov_image
+                     else None)
         #: per view the (height, width) its images had in training; a live image of another size is
         #: resized to it (older bundles without ``training.image_sizes``: aligned views only)
         self.trained_sizes = _trained_sizes(b, self._align)
@@ -127,8 +160,41 @@ class VerifierModel:
         self.verdict_calibration = None if vc is None else VerdictCalibration.from_manifest(
             vc, len(self._names), "manifest.yaml: selection.verdict_calibration")
         self._last: tuple[tuple, dict[str, np.ndarray], np.ndarray, str] | None = None
+        self._last_image: np.ndarray | None = None
         #: the alignment warning of the IOV image of the last :meth:`rank_views` ("" when none)
         self.last_rank_warning = ""
+        #: seconds spent per stage (:data:`STAGES`) since the last :meth:`reset_timings`
+        self.timings: dict[str, float] = dict.fromkeys(STAGES, 0.0)
+
+    def reset_timings(self) -> None:
+        """Zero :attr:`timings` (the verifier does it at the start of each verification)."""
+        self.timings = dict.fromkeys(STAGES, 0.0)
+
+    def _timed(self, stage: str, t0: float) -> None:
+        self.timings[stage] += time.perf_counter() - t0
+
+    def warm_up(self) -> None:
+        """Run one synthetic image through every stage the verifier uses (the backbone once, the
+        novelty scorers, the ranking, every view's detector, the fallback rule), so the first
+        verification pays none of onnxruntime's or numpy's first-call allocations; then forget it
+        (no cached features, zeroed timings, the CNN counter unchanged)."""
+        counted = self.extractor.forward_images_
+        view = self.iov or self._names[0]
+        height, width = self.trained_sizes.get(view, (480, 640))
+        image = np.full((height, width, 3), 127, np.uint8)
+        if self._novelty:
+            self.novelty(view, image)
+        self.rank_views(image)
+        self.conclude([self.classify(view, image)], 1.0, 1)
+        feats = self._prepared(view, image)[0]
+        for v in self._names:  # the other views' detectors and scorers, on these features
+            self._detectors[v].predict_proba(feats[self.bundle.feature_kind])
+            if v in self._novelty:
+                self._novelty[v].score_samples(feats[NOVELTY_KIND])
+        self._last = self._last_image = None
+        self.extractor.forward_images_ = counted
+        self.last_rank_warning = ""
+        self.reset_timings()
 
     @property
     def mode(self) -> str:
@@ -147,9 +213,7 @@ class VerifierModel:
     @property
     def iov(self) -> str | None:
         """The information-optimizing view, or None for a static-only bundle."""
-        if self._active is None or not self._active.needs_iov_image:
-            return None
-        return self._names[self._active.iov]
+        return self._iov
 
     @property
     def max_views(self) -> int:
@@ -225,7 +289,10 @@ class VerifierModel:
                               f"{mode!r}", "pass the verdict's mode")
         if self.verdict_calibration is None:
             return float(raw)
-        return self.verdict_calibration.confidence(raw, mode, min(max(1, int(budget)), len(self._names)))
+        t = time.perf_counter()
+        out = self.verdict_calibration.confidence(raw, mode, min(max(1, int(budget)), len(self._names)))
+        self._timed("conclude", t)
+        return out
 
     @property
     def views(self) -> list[str]:
@@ -253,7 +320,10 @@ class VerifierModel:
                               "retrain with this version of `viewsel train` (or skip the check)")
         feats = self._prepared(view, image)[0]
         scorer = self._novelty[view]
-        return float(scorer.score_samples(feats[NOVELTY_KIND])[0]), float(scorer.threshold_)
+        t = time.perf_counter()
+        score = float(scorer.score_samples(feats[NOVELTY_KIND])[0])
+        self._timed("novelty", t)
+        return score, float(scorer.threshold_)
 
     def novelty_threshold(self, view: str) -> float | None:
         """``view``'s novelty threshold (None when the bundle has no novelty scorers)."""
@@ -269,13 +339,23 @@ class VerifierModel:
         """Features, the pixels they came from (aligned, roi-cropped) and an alignment warning.
 
         The last image's results are kept, so the IOV image that also turns out to be the OCV
-        (or is ranked and then classified, or explained by a heat map) goes through the CNN once."""
+        (or is ranked and then classified, or explained by a heat map) goes through the CNN once.
+        The same array object again is the same image when it is read-only (the verifier passes its
+        decoded images read-only); a writable one is also compared by a checksum of sampled pixels
+        (an array refilled in place differs)."""
         if view not in self._rois:
             raise BundleError("view", f"{view!r} is not a view of this model", f"one of {self.views}")
+        t = time.perf_counter()
+        last = self._last
+        if (last is not None and last[0][0] == view and self._last_image is image and not image.flags.writeable
+                and last[0][2] == image.shape):
+            self._timed("prepare", t)
+            return last[1], last[2], last[3]
         # same view, same array object, same sampled pixels (an array refilled in place differs)
         key = (view, id(image), image.shape, zlib.crc32(np.ascontiguousarray(image[::7, ::7]).data))
-        if self._last is not None and self._last[0] == key:
-            return self._last[1], self._last[2], self._last[3]
+        if last is not None and last[0] == key:
+            self._timed("prepare", t)
+            return last[1], last[2], last[3]
         warnings = []
         seen = image
         size = self.trained_sizes.get(view)
@@ -291,11 +371,15 @@ class VerifierModel:
                 warnings.append(f"{view}: the image was not aligned to the training reference ({al.reason})")
         warning = "; ".join(warnings)
         roi = self._rois[view]
+        self._timed("prepare", t)
+        t = time.perf_counter()
         out = self.extractor.extract([seen], rois=[roi])
+        self._timed("features", t)
         if roi is not None:
             x, y, w, h = roi
             seen = seen[y:y + h, x:x + w]
         self._last = (key, out, seen, warning)
+        self._last_image = image  # held, so that its id is not reused while it is the cached one
         return out, seen, warning
 
     def features(self, view: str, image: np.ndarray, kind: str | None = None) -> np.ndarray:
@@ -309,6 +393,7 @@ class VerifierModel:
         scored) and the calibrated probability of that class as its confidence (the forest: the
         most probable class and its probability, the mean of its trees' leaves)."""
         feats, _, warning = self._prepared(view, image)
+        t = time.perf_counter()
         x = feats[self.bundle.feature_kind]
         det = self._detectors[view]
         proba = det.predict_proba(x)[0]
@@ -317,6 +402,7 @@ class VerifierModel:
         else:
             k = int(decisions_to_index(det.decision_function(x))[0])
         classes = [str(c) for c in det.classes_]
+        self._timed("classify", t)
         return Outcome(view=view, outcome=classes[k], confidence=float(proba[k]),
                        probabilities={c: float(p) for c, p in zip(classes, proba)}, warning=warning)
 
@@ -357,10 +443,13 @@ class VerifierModel:
         self.last_rank_warning = ""
         if iov_image is not None and self._active is not None and self.iov is not None:
             feats, _, self.last_rank_warning = self._prepared(self.iov, iov_image)
+            t = time.perf_counter()
             x = feats[self.iov_kind][0]
             scores = self._active.scores(x)
-            order = self._active.rank(x)
-            return [RankedView(self._names[int(i)], float(scores[int(i)])) for i in order]
+            order = rank_by_scores(scores, self._active.static_rank)  # = ActiveRuntime.rank, scored once
+            ranked = [RankedView(self._names[int(i)], float(scores[int(i)])) for i in order]
+            self._timed("rank", t)
+            return ranked
         scores = self.bundle.selection.get("scores", {})
         return [RankedView(v, float(scores.get(v, 0.0))) for v in self.bundle.selection["ranking"]]
 
@@ -377,6 +466,14 @@ class VerifierModel:
         """
         if not outcomes:
             raise BundleError("fallback", "no outcome to conclude from", "classify at least one view first")
+        t = time.perf_counter()
+        try:
+            return self._conclude(outcomes, threshold, budget, success_threshold)
+        finally:
+            self._timed("conclude", t)
+
+    def _conclude(self, outcomes: list[Outcome], threshold: float, budget: int,
+                  success_threshold: float | None) -> tuple[Outcome, bool]:
         classes = sorted(outcomes[0].probabilities)
         probas = np.array([[o.probabilities[c] for c in classes] for o in outcomes])
         gate = {} if success_threshold is None else {"success": classes.index(self.success_class),

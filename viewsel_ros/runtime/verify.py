@@ -49,6 +49,14 @@ says so. When every image had was unfamiliar the verdict abstains (WARN, ``decid
 at all it is STALE, as before. The values carry ``novelty_<view>`` (the score of every image
 checked) and ``unfamiliar`` (the views whose image was).
 
+**Where the time goes** (:attr:`Verdict.stages_ms`, the values' ``stage_<name>_ms``): the model's
+per-stage timings of this verification (``VerifierModel.reset_timings`` at the start, its
+``timings`` at the end: ``prepare``, ``features``, ``novelty``, ``rank``, ``classify``, ``conclude``),
+to which the caller adds its own (the node: ``hops``, ``decode``, ``publish``). Each image goes
+through the backbone once: its novelty check, the ranking (IOV) and its classification share the
+features (:meth:`~viewsel_ros.runtime.model.VerifierModel.novelty` runs on them, nothing else is
+computed for it).
+
 A view whose image could not be had is not asked for again in the same verification (an IOV that
 failed is not retried as a ranked view), so one verification makes at most one ``acquire`` call per
 view. ``on_choice(view, role)`` (optional) is called before each view is asked for, with role
@@ -202,6 +210,10 @@ class Verdict:
     #: the raw confidence of the stated class (the one fallback rule's, what its thresholds decided
     #: on); :attr:`confidence` is it through the bundle's verdict calibration map. None for STALE
     raw_confidence: float | None = None
+    #: milliseconds per stage of the processing: the model's (``VerifierModel.timings``: prepare,
+    #: features, novelty, rank, classify, conclude) and what the caller adds (the node: ``decode``,
+    #: ``hops``); the values carry each as ``stage_<name>_ms``
+    stages_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def message(self) -> str:
@@ -239,6 +251,8 @@ class Verdict:
             out["decided_by"] = self.decided_by
         if self.raw_confidence is not None:
             out["raw_confidence"] = f"{self.raw_confidence:.4f}"
+        for k, v in self.stages_ms.items():
+            out[f"stage_{k}_ms"] = f"{v:.2f}"
         for k, v in self.extra.items():
             out.setdefault(k, v)
         return out
@@ -286,6 +300,9 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
     if on_uncertain not in ON_UNCERTAIN:
         raise ValueError(f"on_uncertain must be one of {ON_UNCERTAIN}, got {on_uncertain!r}")
     t0 = time.perf_counter() if t0 is None else t0
+    reset_timings = getattr(model, "reset_timings", None)
+    if reset_timings is not None:  # the model's per-stage timings of this verification (Verdict.stages_ms)
+        reset_timings()
     acquire = novelty = NoveltyCheck(model, acquire, check_novelty)  # an unfamiliar image: the view gives none
     budget = max(1, int(max_views if max_views is not None else model.max_views))
     threshold = model.threshold_for(budget) if fallback_threshold is None else float(fallback_threshold)
@@ -335,9 +352,11 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
     used_mode = "active" if iov else "static"
     if not outcomes:
         if novelty.unfamiliar:  # images were had, but none like the training images: abstain, saying which
-            return unfamiliar_verdict(trial, used_mode, novelty, ranked, faults, t0, model_s)
-        verdict = stale(trial, used_mode, "no view gave a usable image: " + "; ".join(faults), t0, faults)
-        verdict.model_ms = 1000 * model_s
+            verdict = unfamiliar_verdict(trial, used_mode, novelty, ranked, faults, t0, model_s)
+        else:
+            verdict = stale(trial, used_mode, "no view gave a usable image: " + "; ".join(faults), t0, faults)
+            verdict.model_ms = 1000 * model_s
+        verdict.stages_ms = model_stages(model)
         return verdict
     level = (OK if fused.outcome == model.success_class else ERROR)
     # every rule above and below decides on the raw confidence; the verdict reports it through the
@@ -382,7 +401,12 @@ async def verify(model: RuntimeModel, acquire: Acquire, *, trial: str = "", mode
                    ranking=ranked, probabilities=dict(fused.probabilities),
                    latency_ms=1000 * (time.perf_counter() - t0), reason=reason, faults=faults,
                    model_ms=1000 * model_s, warning="; ".join(dict.fromkeys(warnings)), decided_by=decided_by,
-                   extra=extra)
+                   extra=extra, stages_ms=model_stages(model))
+
+
+def model_stages(model: Any) -> dict[str, float]:
+    """The model's per-stage timings since its ``reset_timings()``, in ms ({} for a model without them)."""
+    return {k: 1000.0 * float(v) for k, v in (getattr(model, "timings", None) or {}).items()}
 
 
 # ----------------------------------------------------------------------------- reading the answer

@@ -1,10 +1,12 @@
-"""Image features from the CNN backbone: batched extraction, pooled/pyramid vectors, on-disk cache.
+"""Image features from the CNN backbone: batched extraction, the feature kinds, on-disk cache.
 
 No ROS here. A :class:`FeatureExtractor` turns uint8 RGB images (optionally cropped to a region of
-interest first) into float32 feature vectors of one or more kinds:
+interest first) into float32 feature vectors of one or more kinds (dimensions for
+EfficientNet-Lite0; :func:`feature_dims` gives them for any backbone):
 
 ``pooled`` (1280-d)
-    The global average of the backbone's last convolutional map ``fmap`` (C=1280, 7x7).
+    The global average of the backbone's last convolutional map ``fmap`` (C=1280, 7x7 for Lite0,
+    9x9 for Lite2).
 ``pyramid`` (17920-d = 1280 x 14)
     Region average pooling of ``fmap`` on the levels 1x1, 2x2 and 3x3, concatenated
     level by level, cell by cell in row-major order, channels fastest::
@@ -24,24 +26,49 @@ interest first) into float32 feature vectors of one or more kinds:
     of it. 245 kB per image as float32: 20 views x 40 trials hold ~200 MB, 20 x 1000 ~5 GB, so
     load it only for the forest.
 
-The vector kinds are computed in numpy from ``fmap`` (one (C, 49) x (49, 14) product per image), so
-``pooled`` agrees with the network's own ``pooled`` output to float rounding (~1e-6).
+``stage1`` ... ``stage7`` (Lite0: 16, 24, 40, 80, 112, 192, 320-d; Lite2: 16, 24, 48, 88, 120, 208, 352)
+    The mid-level layers: the global average of the output of the last block of each MBConv stage,
+    the backbone's own outputs of the same forward pass (:attr:`BackboneSpec.stage_names`). Raw
+    averages like ``pooled`` (the detectors standardise every feature).
+
+``A+B`` (e.g. ``pooled+stage6``, 1280 + 192 = 1472-d)
+    The concatenation of vector kinds (``pooled``, ``pyramid``, the stages), columns in the order
+    named, each part exactly the kind of that name. ``fmap`` is a map and joins nothing.
+
+:func:`kind_parts` is the one rule of which kinds a backbone gives; the vector kinds from the map are
+computed in numpy from ``fmap`` (one (C, S*S) x (S*S, 14) product per image), so ``pooled`` agrees
+with the network's own ``pooled`` output to float rounding (~1e-6).
 
 Cache
 -----
-With ``cache_dir`` set, the backbone's ``fmap`` of every image is stored in its own ``.npz`` file
-(``allow_pickle=False``), content-addressed by the sha256 of the image bytes, its shape, the roi,
-the backbone file's sha256 and the preprocessing parameters::
+With ``cache_dir`` set, the backbone's activations of every image (its ``fmap`` and, when the
+backbone has them, the pooled stage outputs) are stored in its own ``.npy`` file
+(``allow_pickle=False``), content-addressed by a sha256 over the backbone file's sha256, the
+preprocessing parameters, the roi and the image, where "the image" is either
 
-    <cache_dir>/<backbone name>-<backbone sha256[:16]>/<key[:2]>/<key>.npz
+* an *encoded* image (an object with ``digest()``, ``decode()`` and ``shape``, such as
+  :class:`viewsel_ros.io.encoded_image.EncodedImage` from a bag): its digest of the message bytes,
+  fields and target size. The key is computed without decoding, and ``decode()`` is called only on a
+  miss, so a warm cache decodes no image; or
+* a decoded uint8 RGB array: its shape, dtype and pixel bytes (the verifier, aligned images).
 
-Storing the map rather than the vectors lets every kind, pyramid normalisation or future pooling
-be derived from a warm cache without CNN work. The map comes out of a ReLU6 and is ~90 % zeros on
-natural images, so it is stored sparsely (flat uint16 indices + float32 values, ~35 kB per image;
-dense if that is smaller): 20 views x 1000 trials is ~0.7 GB in 20 000 files spread over 256
-directories. Entries are written to a temporary file in the same directory and moved into place
-with ``os.replace``, so an interrupted run never leaves a half-written entry under a real name;
-an unreadable or inconsistent entry is reported with a :class:`FeatureCacheWarning`, recomputed
+The two kinds of key never collide (a tag keeps them apart), so the same picture read from a bag and
+passed as pixels has two entries::
+
+    <cache_dir>/<backbone name>-<backbone sha256[:16]>/<key[:2]>/<key>.npy
+
+Storing the map (and the stage vectors) rather than the kinds lets every kind, pyramid
+normalisation or future pooling be derived from a warm cache without CNN work. An entry is one flat
+vector, ``fmap`` in C order followed by ``stage1`` ... ``stage7``. The map comes out of a ReLU6 and is
+~90 % zeros on natural images, so the entry is stored sparsely (one structured array of flat uint16
+indices — uint32 when the vector is longer than 65536, Lite2's 9x9 map — and float32 values,
+29-51 kB per image with Lite0, 60-118 kB with Lite2 on four scikit-image photos; a dense float32
+vector if that is smaller): with Lite0, 20 views x 1000 trials
+is ~0.8 GB in 20 000 files spread over 256 directories. A ``.npy`` loads in about half the time of
+the ``.npz`` (a zip of three arrays) the first cache format used; those old entries are ignored
+(another key format) and can be deleted. Entries are written to a temporary file in the same
+directory and moved into place with ``os.replace``, so an interrupted run never leaves a
+half-written entry under a real name; an unreadable or inconsistent entry is reported with a :class:`FeatureCacheWarning`, recomputed
 and overwritten. Stale ``.tmp-*`` files of killed runs can be deleted at any time.
 """
 
@@ -60,12 +87,15 @@ from viewsel_ros.vision.backbone import Backbone
 from viewsel_ros.fsutil import atomic_write
 from viewsel_ros.errors import ConfigError, ContractError, ImageError
 
-#: The feature kinds a :class:`FeatureExtractor` can produce.
+#: The feature kinds every backbone gives, from its last convolutional map; a backbone's stage
+#: outputs (:func:`backbone_kinds`) and ``+`` joins of vector kinds (:func:`kind_parts`) are kinds too.
 FEATURE_KINDS = ("pooled", "pyramid", "fmap")
+#: Joins vector kinds into one concatenated kind: ``pooled+stage6``.
+KIND_JOIN = "+"
 #: Grid sizes of the pyramid levels.
 PYRAMID_LEVELS = (1, 2, 3)
 #: Bump when preprocessing or the cached content changes, to invalidate old cache entries.
-CACHE_FORMAT = "viewsel-fmap-v1"
+CACHE_FORMAT = "viewsel-act-v3"
 
 Roi = tuple[int, int, int, int]
 
@@ -159,6 +189,22 @@ def _l2_blocks(vectors: np.ndarray, channels: int, levels: Sequence[int]) -> Non
         start = stop
 
 
+def _is_encoded(image: object) -> bool:
+    """An encoded image (``digest()``, ``decode()``, ``shape``), e.g. an ``io.encoded_image.EncodedImage``."""
+    return not isinstance(image, np.ndarray) and hasattr(image, "digest") and hasattr(image, "decode")
+
+
+def _check_source(image: object, where: str):
+    """An RGB array checked, or an encoded image with a valid shape (not decoded)."""
+    if _is_encoded(image):
+        shape = tuple(image.shape)  # type: ignore[attr-defined]
+        if len(shape) != 3 or shape[2] != 3 or shape[0] < 1 or shape[1] < 1:
+            raise ImageError(where, f"encoded image has shape {shape}, expected (H, W, 3) with H, W >= 1",
+                             "check the recording")
+        return image
+    return _check_image(image, where)
+
+
 def _check_image(image: object, where: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
         desc = f"a {image.dtype} array of shape {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
@@ -194,11 +240,78 @@ def _check_roi(roi: object, image: np.ndarray, where: str) -> Roi | None:
     return (x, y, w, h)
 
 
-def feature_dims(spec) -> dict[str, int]:
-    """Feature length per kind for a backbone spec, e.g. ``{"pooled": 1280, "pyramid": 17920}``."""
+def backbone_kinds(spec) -> tuple[str, ...]:
+    """The single feature kinds a backbone gives: :data:`FEATURE_KINDS`, then its stage outputs."""
+    return FEATURE_KINDS + tuple(spec.stage_names)
+
+
+def kind_parts(kind: object, spec, where: str = "feature kinds") -> tuple[str, ...]:
+    """The one rule of feature kinds: which kinds a backbone gives, and what a kind is made of.
+
+    A kind is one of :func:`backbone_kinds` (``pooled``, ``pyramid``, ``fmap``, ``stage1`` ...), or
+    two or more distinct *vector* kinds (any but ``fmap``) joined with ``+``, e.g. ``pooled+stage6``:
+    their concatenation, in the order named.
+
+    Args:
+        kind: the name.
+        spec: the :class:`~viewsel_ros.vision.backbone.BackboneSpec` the features come from.
+        where: names the option or field in errors (``--features``, a manifest field).
+
+    Returns:
+        The single kinds it is made of (one for a single kind).
+
+    Raises:
+        ConfigError: not a name, a kind the backbone does not give (a stage it has not), ``fmap`` in
+            a join, a part named twice or an empty part; the message lists what the backbone gives.
+    """
+    single = backbone_kinds(spec)
+    vectors = [k for k in single if k != "fmap"]
+    last = spec.stage_names[-1] if spec.stage_names else "pyramid"
+    fix = (f"use one of {', '.join(single)}, or vector kinds joined with '{KIND_JOIN}' "
+           f"(e.g. pooled{KIND_JOIN}{last})")
+    if not isinstance(kind, str) or not kind.strip():
+        raise ConfigError(where, f"a feature kind must be a name, got {kind!r}", fix)
+    parts = tuple(p.strip() for p in kind.split(KIND_JOIN))
+    for part in parts:
+        if not part:
+            raise ConfigError(where, f"feature kind {kind!r} has an empty part", fix)
+        if part not in single:
+            if part.startswith("stage") and part[5:].isdigit():
+                have = (f"its stages are {', '.join(spec.stage_names)}" if spec.stage_names
+                        else "it gives no stage outputs")
+                raise ConfigError(where, f"unknown feature kind {kind!r}: backbone {spec.name!r} has no output "
+                                  f"{part!r} ({have})", fix)
+            raise ConfigError(where, f"unknown feature kind {kind!r} (backbone {spec.name!r} gives "
+                              f"{', '.join(single)})", fix)
+    if len(parts) > 1:
+        if "fmap" in parts:
+            raise ConfigError(where, f"feature kind {kind!r} joins 'fmap', a map (the forest's input), not a vector",
+                              f"join only vector kinds ({', '.join(vectors)})")
+        twice = sorted({p for p in parts if parts.count(p) > 1})
+        if twice:
+            raise ConfigError(where, f"feature kind {kind!r} names {twice[0]!r} twice", "name each part once")
+    return parts
+
+
+def feature_dims(spec, kinds: Sequence[str] | None = None, where: str = "feature kinds") -> dict[str, int]:
+    """Feature length per kind for a backbone spec, e.g. ``{"pooled": 1280, "pyramid": 17920}``.
+
+    Args:
+        spec: the backbone spec.
+        kinds: the kinds wanted (validated with :func:`kind_parts`; joins allowed); default every
+            single kind of the backbone (:func:`backbone_kinds`).
+        where: names the option in errors.
+
+    Raises:
+        ConfigError: a kind the backbone does not give (see :func:`kind_parts`).
+    """
     cells = sum(k * k for k in PYRAMID_LEVELS)
-    return {"pooled": spec.fmap_channels, "pyramid": spec.fmap_channels * cells,
+    base = {"pooled": spec.fmap_channels, "pyramid": spec.fmap_channels * cells,
             "fmap": spec.fmap_channels * spec.fmap_size * spec.fmap_size}
+    base.update(zip(spec.stage_names, (int(c) for c in spec.stage_channels)))
+    if kinds is None:
+        return base
+    return {k: sum(base[p] for p in kind_parts(k, spec, where)) for k in kinds}
 
 
 class FeatureExtractor:
@@ -208,7 +321,8 @@ class FeatureExtractor:
 
     Args:
         backbone: a loaded :class:`~viewsel_ros.vision.backbone.Backbone`.
-        kinds: which of :data:`FEATURE_KINDS` to return.
+        kinds: which kinds to return (:func:`kind_parts`: :data:`FEATURE_KINDS`, the backbone's
+            stages, ``+`` joins of vector kinds).
         batch_size: images per onnxruntime call.
         cache_dir: directory of the feature-map cache, or None for no cache.
         pyramid_l2: L2-normalise each pyramid level block (see module doc).
@@ -221,7 +335,8 @@ class FeatureExtractor:
         cache_hits_: images whose feature map came from the cache so far.
 
     Raises:
-        ConfigError: unknown or duplicate kinds, a bad batch size, or an unusable cache directory.
+        ConfigError: unknown or duplicate kinds (or a kind the backbone does not give), a bad batch
+            size, or an unusable cache directory.
     """
 
     def __init__(
@@ -237,10 +352,11 @@ class FeatureExtractor:
         if isinstance(kinds, str):
             kinds = (kinds,)
         kinds = tuple(kinds)
-        unknown = [k for k in kinds if k not in FEATURE_KINDS]
-        if not kinds or unknown or len(set(kinds)) != len(kinds):
+        spec = backbone.spec
+        if not kinds or len(set(kinds)) != len(kinds):
             raise ConfigError("feature kinds", f"invalid kinds {list(kinds)!r}",
-                              f"choose one or more distinct kinds of {list(FEATURE_KINDS)}")
+                              f"choose one or more distinct kinds of {list(backbone_kinds(spec))}")
+        parts = {k: kind_parts(k, spec) for k in kinds}
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ConfigError("feature batch_size", f"must be a positive integer, got {batch_size!r}",
                               "use e.g. batch_size=8")
@@ -250,7 +366,6 @@ class FeatureExtractor:
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.pyramid_l2 = bool(pyramid_l2)
 
-        spec = backbone.spec
         self._channels = spec.fmap_channels
         self._size = spec.fmap_size
         self._pool = pyramid_matrix(self._size, PYRAMID_LEVELS)
@@ -259,10 +374,27 @@ class FeatureExtractor:
         # A threaded GEMM leaves OpenBLAS worker threads busy-waiting after every call, which on
         # a 2-core machine steals a core from onnxruntime and made extraction up to 3x slower.
         self._chunk = max(1, _SINGLE_THREAD_GEMM // (self._pool.shape[0] * self._pool.shape[1]))
-        all_dims = feature_dims(spec)
-        self.dims: dict[str, int] = {k: all_dims[k] for k in kinds}
+        base_dims = feature_dims(spec)
+        self.dims: dict[str, int] = feature_dims(spec, kinds)
+        #: per kind its parts and where each goes: [(part, start, stop)]
+        self._layout: dict[str, list[tuple[str, int, int]]] = {}
+        for k, ps in parts.items():
+            start, self._layout[k] = 0, []
+            for p in ps:
+                self._layout[k].append((p, start, start + base_dims[p]))
+                start += base_dims[p]
+        self._needs_cells = any(p in ("pooled", "pyramid") for ps in parts.values() for p in ps)
         self._fmap_len = self._channels * self._size * self._size
-        self._idx_dtype = np.uint16 if self._fmap_len <= np.iinfo(np.uint16).max + 1 else np.uint32
+        #: one image's activations (a cache entry): the flat map, then the stage vectors
+        self._stages: dict[str, tuple[int, int]] = {}
+        start = self._fmap_len
+        for name, c in zip(spec.stage_names, spec.stage_channels):
+            self._stages[name] = (start, start + int(c))
+            start += int(c)
+        self._act_len = start
+        self._idx_dtype = np.uint16 if self._act_len <= np.iinfo(np.uint16).max + 1 else np.uint32
+        #: a sparse cache entry: one record per non-zero of the activations vector
+        self._sparse_dtype = np.dtype([("idx", np.dtype(self._idx_dtype).newbyteorder("<")), ("val", "<f4")])
         self._key_prefix = (
             f"{CACHE_FORMAT}|{spec.name}|{backbone.sha256}|{spec.input_size}|{spec.resize_short}|"
             f"{spec.scale!r}|{spec.offset!r}|"
@@ -294,7 +426,8 @@ class FeatureExtractor:
         """Features of a list of images.
 
         Args:
-            images: uint8 (H, W, 3) RGB images.
+            images: uint8 (H, W, 3) RGB images, or encoded images (see the module docstring:
+                decoded only on a cache miss).
             rois: per image an ``(x, y, w, h)`` pixel crop applied before preprocessing, or None
                 (for one image or for all).
 
@@ -313,7 +446,7 @@ class FeatureExtractor:
         checked = []
         for i, image in enumerate(images):
             where = f"images[{i}]"
-            img = _check_image(image, where)
+            img = _check_source(image, where)
             roi = _check_roi(rois[i] if rois is not None else None, img, f"roi of {where}")
             checked.append((img, roi))
         out = {k: np.empty((n, d), dtype=np.float32) for k, d in self.dims.items()}
@@ -383,7 +516,7 @@ class FeatureExtractor:
                     per_trial.append(dest)
                 for v, image in enumerate(images):
                     where = f"trial {t} view {v}"
-                    img = _check_image(image, where)
+                    img = _check_source(image, where)
                     roi = _check_roi(rois[v] if rois is not None else None, img, f"roi of {where}")
                     self._submit(img, roi, dest, v)
                 m += 1
@@ -404,16 +537,30 @@ class FeatureExtractor:
         """Where the cache entry of an image (and roi) lives, or None without a cache.
 
         Args:
-            image: uint8 (H, W, 3) image.
+            image: uint8 (H, W, 3) image, or an encoded image (not decoded).
             roi: the roi it is extracted with.
 
         Returns:
-            The ``.npz`` path (which may not exist yet), or None if ``cache_dir`` is None.
+            The ``.npy`` path (which may not exist yet), or None if ``cache_dir`` is None.
         """
         if self._cache_root is None:
             return None
-        img = _check_image(image, "image")
+        img = _check_source(image, "image")
         return self._entry_path(self._key(img, _check_roi(roi, img, "roi")))
+
+    def cached(self, image, roi: Roi | None = None, where: str = "roi") -> bool:
+        """Whether the cache holds an entry for this image and roi (looked up, not read or decoded).
+
+        An entry that turns out unreadable when :meth:`extract` reads it is recomputed then (for an
+        encoded image by decoding it at that point). ``where`` names the roi in errors.
+
+        Raises:
+            ConfigError: the roi is malformed or not inside the image.
+        """
+        if self._cache_root is None:
+            return False
+        img = _check_source(image, "image")
+        return self._entry_path(self._key(img, _check_roi(roi, img, where))).is_file()
 
     # -- batching -------------------------------------------------------------------------------
 
@@ -431,6 +578,8 @@ class FeatureExtractor:
                 self.cache_hits_ += 1
                 self._emit(fmap, dest, row)
                 return
+        if _is_encoded(image):  # a miss: now the pixels are needed
+            image = _check_image(image.decode(), getattr(image, "where", "") or "encoded image")
         if roi is not None:
             x, y, w, h = roi
             image = image[y:y + h, x:x + w]
@@ -447,76 +596,86 @@ class FeatureExtractor:
         if n == 0:
             return
         assert self._buf is not None
-        fmaps = self.backbone.run(self._buf[:n])["fmap"]
+        outs = self.backbone.run(self._buf[:n])
+        fmaps = outs["fmap"].reshape(n, -1)
+        stages = [outs[name] for name in self._stages]
         self.forward_images_ += n
         pending = list(self._pending)
         self._reset()
         for i, (key, dest, row) in enumerate(pending):
-            fmap = fmaps[i]
+            act = np.concatenate([fmaps[i]] + [s[i] for s in stages]) if stages else fmaps[i]
             if self._cache_root is not None:
-                self._store(key, fmap)
-            self._emit(fmap, dest, row)
+                self._store(key, act)
+            self._emit(act, dest, row)
 
-    def _emit(self, fmap: np.ndarray, dest: dict[str, np.ndarray], row: int) -> None:
-        """Write the features of one (C, S, S) map into row ``row`` of the ``dest`` arrays."""
+    def _emit(self, act: np.ndarray, dest: dict[str, np.ndarray], row: int) -> None:
+        """Write the features of one image's activations (flat map, then stages) into row ``row``."""
         c = self._channels
-        flat = np.ascontiguousarray(fmap).reshape(c, -1)
-        if "fmap" in dest:
-            dest["fmap"][row] = flat.reshape(-1)
-            if len(dest) == 1:
-                return
-        cells = np.empty((c, self._pool.shape[1]), dtype=np.float32)  # (C, n_cells)
-        for start in range(0, c, self._chunk):
-            np.matmul(flat[start:start + self._chunk], self._pool, out=cells[start:start + self._chunk])
-        if "pyramid" in dest:
-            vec = dest["pyramid"][row]
-            vec.reshape(-1, c)[...] = cells.T
-            if "pooled" in dest:
-                dest["pooled"][row] = vec[:c]
-        elif "pooled" in dest:
-            dest["pooled"][row] = cells[:, 0]
+        flat = act[:self._fmap_len].reshape(c, -1)
+        cells = None
+        if self._needs_cells:
+            cells = np.empty((c, self._pool.shape[1]), dtype=np.float32)  # (C, n_cells)
+            for start in range(0, c, self._chunk):
+                np.matmul(flat[start:start + self._chunk], self._pool, out=cells[start:start + self._chunk])
+        for kind, layout in self._layout.items():
+            vec = dest[kind][row]
+            for part, a, b in layout:
+                if part == "fmap":
+                    vec[a:b] = act[:self._fmap_len]
+                elif part == "pyramid":
+                    vec[a:b].reshape(-1, c)[...] = cells.T
+                elif part == "pooled":
+                    vec[a:b] = cells[:, 0]
+                else:
+                    s0, s1 = self._stages[part]
+                    vec[a:b] = act[s0:s1]
 
     def _finish(self, out: dict[str, np.ndarray]) -> None:
         for k, arr in out.items():
             self._finish_array(k, arr)
 
     def _finish_array(self, kind: str, arr: np.ndarray) -> None:
-        if kind == "pyramid" and self.pyramid_l2 and arr.size:
-            _l2_blocks(arr, self._channels, PYRAMID_LEVELS)
+        if not (self.pyramid_l2 and arr.size):
+            return
+        for part, a, b in self._layout[kind]:
+            if part == "pyramid":
+                _l2_blocks(arr[:, a:b], self._channels, PYRAMID_LEVELS)
 
     # -- cache ----------------------------------------------------------------------------------
 
-    def _key(self, image: np.ndarray, roi: Roi | None) -> str:
+    def _key(self, image, roi: Roi | None) -> str:
         digest = hashlib.sha256(self._key_prefix)
+        if _is_encoded(image):
+            digest.update(f"encoded|{roi}|{image.digest()}".encode())
+            return digest.hexdigest()
         digest.update(f"{image.shape}|{image.dtype.str}|{roi}|".encode())
         digest.update(memoryview(np.ascontiguousarray(image)).cast("B"))
         return digest.hexdigest()
 
     def _entry_path(self, key: str) -> Path:
         assert self._cache_root is not None
-        return self._cache_root / key[:2] / f"{key}.npz"
+        return self._cache_root / key[:2] / f"{key}.npy"
 
     def _load(self, key: str) -> np.ndarray | None:
+        """One image's activations (flat map, then stages) from its entry, or None on a miss."""
         path = self._entry_path(key)
+        shape = (self._act_len,)
         try:
-            with np.load(path, allow_pickle=False) as data:
-                shape = tuple(int(v) for v in data["shape"])
-                if shape != (self._channels, self._size, self._size):
-                    raise ValueError(f"map shape {shape}, expected {(self._channels, self._size, self._size)}")
-                if "dense" in data.files:
-                    fmap = np.array(data["dense"], dtype=np.float32)
-                    if fmap.shape != shape:
-                        raise ValueError(f"dense map of shape {fmap.shape}")
-                    return fmap
-                idx = data["idx"]
-                val = data["val"]
-                if idx.ndim != 1 or val.shape != idx.shape or val.dtype != np.float32 or idx.dtype.kind != "u":
-                    raise ValueError("inconsistent sparse arrays")
-                if idx.size and int(idx.max()) >= self._fmap_len:
-                    raise ValueError("index out of range")
-                flat = np.zeros(self._fmap_len, dtype=np.float32)
-                flat[idx] = val
-                return flat.reshape(shape)
+            data = np.load(path, allow_pickle=False)
+            if not isinstance(data, np.ndarray):
+                raise ValueError("not a single array")
+            if data.dtype.names is None:  # dense
+                if data.shape != shape or data.dtype != np.float32:
+                    raise ValueError(f"dense entry {data.dtype} {data.shape}, expected float32 {shape}")
+                return data
+            if data.ndim != 1 or data.dtype != self._sparse_dtype:
+                raise ValueError(f"sparse entry {data.dtype} {data.shape}, expected 1-D {self._sparse_dtype}")
+            idx = data["idx"]
+            if idx.size and int(idx.max()) >= self._act_len:
+                raise ValueError("index out of range")
+            flat = np.zeros(self._act_len, dtype=np.float32)
+            flat[idx] = data["val"]
+            return flat
         except FileNotFoundError:
             return None
         except Exception as exc:  # truncated zip, bad header, missing array, ...
@@ -524,17 +683,18 @@ class FeatureExtractor:
                           f"recomputing it", FeatureCacheWarning, stacklevel=4)
             return None
 
-    def _store(self, key: str, fmap: np.ndarray) -> None:
+    def _store(self, key: str, act: np.ndarray) -> None:
         path = self._entry_path(key)
-        flat = np.ascontiguousarray(fmap, dtype=np.float32).reshape(-1)
+        flat = np.ascontiguousarray(act, dtype=np.float32).reshape(-1)
         idx = np.flatnonzero(flat)
-        if idx.size * (4 + np.dtype(self._idx_dtype).itemsize) < flat.nbytes:
-            arrays = {"idx": idx.astype(self._idx_dtype), "val": flat[idx]}
+        if idx.size * self._sparse_dtype.itemsize < flat.nbytes:
+            array = np.empty(idx.size, dtype=self._sparse_dtype)
+            array["idx"] = idx
+            array["val"] = flat[idx]
         else:
-            arrays = {"dense": flat.reshape(fmap.shape)}
-        arrays["shape"] = np.asarray(fmap.shape, dtype=np.int64)
+            array = flat
         try:
-            atomic_write(path, lambda fh: np.savez(fh, **arrays))
+            atomic_write(path, lambda fh: np.save(fh, array, allow_pickle=False))
         except OSError as exc:
             warnings.warn(f"cannot write feature cache entry {path} ({exc}); continuing without it",
                           FeatureCacheWarning, stacklevel=4)
@@ -547,9 +707,13 @@ class FeatureExtractor:
 __all__ = [
     "CACHE_FORMAT",
     "FEATURE_KINDS",
+    "KIND_JOIN",
     "PYRAMID_LEVELS",
     "FeatureCacheWarning",
     "FeatureExtractor",
+    "backbone_kinds",
+    "feature_dims",
+    "kind_parts",
     "pyramid_cells",
     "pyramid_matrix",
     "pyramid_pool",

@@ -3,7 +3,9 @@
 Several bags are read one after the other; each bag has its own
 :class:`~viewsel_ros.contract.TrialSegmenter`, so trials of different bags never merge. While a
 trial is open only the *raw* (serialised) last message of each view is kept; images are decoded
-when the trial is complete, so memory holds one trial at a time.
+when the trial is complete, so memory holds one trial at a time. With ``lazy`` they are yielded as
+:class:`~viewsel_ros.io.encoded_image.EncodedImage` and only the ones whose pixels are needed are
+decoded (a warm feature cache needs none).
 
 Trial ids: the trigger's ``frame_id``. An empty ``frame_id`` gives ``<bag name>/trial_NNNN``
 (NNNN = the trigger's index in that bag; bag name = directory name or file stem, extended by
@@ -15,8 +17,9 @@ across bags. A trial id that occurs twice (within or across bags) is a
 Labels: a sidecar CSV (``labels``) entry overrides the outcome topic; trials the CSV does not
 list keep their outcome-topic label. CSV ids not found in any bag give a warning.
 
-Size policy: the first decoded image of a view (over all bags of the reader) fixes that view's
-size; a later image of another size is resized to it (:func:`viewsel_ros.io.images.resize_to`:
+Size policy: the first image of a view (over all bags of the reader) fixes that view's size
+(read from the message's fields or compressed header, without decoding where they say it); a
+later image of another size is resized to it (:func:`viewsel_ros.io.images.resize_to`:
 ``cv2.INTER_AREA`` when shrinking, ``INTER_LINEAR`` when enlarging; the verifier resizes a live
 image to the trained size with the same function) and a warning is given once per view and size.
 Features of one view are then always computed from images of one size.
@@ -29,7 +32,8 @@ dropped with a warning (logger ``viewsel_ros.io.bags`` and :attr:`TrialReader.wa
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +51,7 @@ from viewsel_ros.contract import (
 )
 from viewsel_ros.errors import BagError, ContractError, ImageError, ViewselError
 from viewsel_ros.io.bags.storage import Bag, as_paths, examples, open_bag, unique_names
+from viewsel_ros.io.encoded_image import EncodedImage
 from viewsel_ros.io.images import msg_to_rgb, resize_to
 
 log = logging.getLogger("viewsel_ros.io.bags")
@@ -120,12 +125,19 @@ class TrialReader:
         labels: ``{trial id: class name}`` from a sidecar CSV; overrides the outcome topic.
         strict: raise instead of dropping incomplete or undecodable trials.
         decode: False yields the image *messages* (rosbags dataclasses) instead of RGB arrays.
+        lazy: None, or ``lazy(view, image) -> bool`` on an
+            :class:`~viewsel_ros.io.encoded_image.EncodedImage`: then every image is yielded as an
+            ``EncodedImage`` (size policy applied through its target size, no pixels touched), and
+            decoded at once unless ``lazy`` says its pixels are not needed (the feature cache holds
+            it); so an undecodable image still drops its trial, except one whose features are cached,
+            which decoded fine before (same digest).
 
     Attributes (after iterating):
         dropped: ``[(trial id, reason)]``.
         warnings: every warning given (also logged to ``viewsel_ros.io.bags``).
         stats: counts ``bags, triggers, trials, dropped, orphan_images, orphan_outcomes,
-            resized, relabelled``.
+            resized, relabelled, decoded`` (``decoded``: images decoded so far, including those a
+            lazy ``EncodedImage`` decodes later).
         config: the views configuration in use. expected_trials: trigger count from the index.
 
     Raises:
@@ -136,8 +148,10 @@ class TrialReader:
     """
 
     def __init__(self, paths: str | Path | Iterable[str | Path], config: ViewsConfig | None = None,
-                 labels: Mapping[str, str] | None = None, strict: bool = False, decode: bool = True) -> None:
+                 labels: Mapping[str, str] | None = None, strict: bool = False, decode: bool = True,
+                 lazy: Callable[[str, EncodedImage], bool] | None = None) -> None:
         self.paths = as_paths(paths)
+        self.lazy = lazy
         self.labels = dict(labels) if labels is not None else None
         self.strict = bool(strict)
         self.decode = bool(decode)
@@ -175,30 +189,73 @@ class TrialReader:
         self._warn(f"{where} dropped: {reason}")
 
     def _fit(self, view: str, img: np.ndarray, where: str) -> np.ndarray:
-        ref = self._sizes.setdefault(view, img.shape[:2])
-        if img.shape[:2] == ref:
-            return img
+        ref = self._ref_size(view, img.shape[:2], where)
+        return img if ref is None else resize_to(img, ref[0], ref[1])
+
+    def _ref_size(self, view: str, size: tuple[int, ...], where: str) -> tuple[int, ...] | None:
+        """The size policy: None if ``size`` is the view's size, else the view's size (warned once)."""
+        ref = self._sizes.setdefault(view, tuple(size))
+        if tuple(size) == ref:
+            return None
         self.stats["resized"] += 1
-        key = (view, img.shape[:2])
+        key = (view, tuple(size))
         if key not in self._size_warned:
             self._size_warned.add(key)
-            self._warn(f"{where}: image {img.shape[1]}x{img.shape[0]} differs from the view's first image "
+            self._warn(f"{where}: image {size[1]}x{size[0]} differs from the view's first image "
                        f"{ref[1]}x{ref[0]}; resized to it (further images of this size are resized silently)")
-        return resize_to(img, ref[0], ref[1])
+        return ref
+
+    def _count_decode(self) -> None:
+        self.stats["decoded"] += 1
+
+    def _encoded(self, view: str, msg: Any, where: str) -> EncodedImage:
+        """``msg`` as an EncodedImage with the size policy applied (decoded only if its size is unknown)."""
+        enc = EncodedImage(msg, where, on_decode=self._count_decode)
+        if enc.native is None:  # a compressed image whose header does not give its size
+            enc.decode()
+        assert enc.native is not None
+        ref = self._ref_size(view, enc.native, where)
+        if ref is not None:
+            enc.resize_to(ref[0], ref[1])
+        return enc
+
+    def _decode_needed(self, trial: Trial[Any], images: dict[str, Any]) -> bool:
+        """Lazy mode: the trial's digests (hashed two at a time: hashlib lets go of the GIL), then the
+        images ``lazy`` needs decoded now; False when one is undecodable and the trial was dropped."""
+        encoded = list(images.values())
+        if len(encoded) > 1:
+            if self._hasher is None:
+                self._hasher = ThreadPoolExecutor(max_workers=2, thread_name_prefix="viewsel-digest")
+            for _ in self._hasher.map(EncodedImage.digest, encoded):
+                pass
+        for view, enc in images.items():
+            if not self.lazy(view, enc):  # type: ignore[misc]
+                try:
+                    enc.decode()
+                except ImageError as exc:
+                    self._drop(trial, f"view {view!r}: undecodable image: {exc.problem}", exc.fix, exc)
+                    return False
+        return True
 
     # ------------------------------------------------------------------ iteration
     def __iter__(self) -> Iterator[Trial[Any]]:
         self.dropped, self.warnings = [], []
         self.stats = dict.fromkeys(("bags", "triggers", "trials", "dropped", "orphan_images",
-                                    "orphan_outcomes", "resized", "relabelled"), 0)
+                                    "orphan_outcomes", "resized", "relabelled", "decoded"), 0)
         self._sizes: dict[str, tuple[int, ...]] = {}
         self._size_warned: set[tuple[str, tuple[int, ...]]] = set()
         seen: dict[str, str] = {}
-        for path, name in zip(self.paths, self.names):
-            with open_bag(path) as bag:
-                _check_contract(bag, self.config, self.labels is not None)
-                self.stats["bags"] += 1
-                yield from self._read_bag(bag, name, seen)
+        self._hasher: ThreadPoolExecutor | None = None
+        try:
+            for path, name in zip(self.paths, self.names):
+                with open_bag(path) as bag:
+                    _check_contract(bag, self.config, self.labels is not None)
+                    self.stats["bags"] += 1
+                    yield from self._read_bag(bag, name, seen)
+        finally:
+            if self._hasher is not None:
+                self._hasher.shutdown()
+                self._hasher = None
         if self.labels:
             unknown = [k for k in self.labels if k not in seen]
             if unknown:
@@ -268,14 +325,20 @@ class TrialReader:
             where = f"{bag.path}: trial {tid!r}, view {view!r} ({topic})"
             try:
                 msg = bag.deserialize(raw, msgtype, where)
-                if self.decode:
-                    img = self._fit(view, msg_to_rgb(msg, where), where)
+                if self.lazy is not None:
+                    images[view] = self._encoded(view, msg, where)
+                elif self.decode:
+                    img = msg_to_rgb(msg, where)
+                    self._count_decode()
+                    img = self._fit(view, img, where)
                     images[view] = img if img.flags.writeable and img.base is None else img.copy()
                 else:
                     images[view] = msg
             except (ImageError, BagError) as exc:
                 self._drop(trial, f"view {view!r}: undecodable image: {exc.problem}", exc.fix, exc)
                 return
+        if self.lazy is not None and not self._decode_needed(trial, images):
+            return
         trial.images = images
         trial.label = label
         self.stats["trials"] += 1
