@@ -40,3 +40,29 @@ def gl() -> None:
         mr.mujoco.Renderer(m, 8, 8).close()
     except Exception as exc:  # noqa: BLE001
         pytest.skip(f"MuJoCo cannot render offscreen here ({exc}); needs EGL (libegl1) or MUJOCO_GL=osmesa")
+
+
+#: training trials of the shared live-test bundle (:func:`sim_bundle`)
+SIM_BUNDLE_TRIALS = 60
+
+
+@pytest.fixture(scope="session")
+def sim_bundle(tmp_path_factory, gl) -> Path:
+    """The live tests' bundle (test_sim_rig, test_executive), trained once per session by `viewsel train`
+    from a generated insertion bag: 6 views (the close ring and the generic view), 60 trials, seed 5,
+    2 x 5-fold nested CV; the rigs' live trials use other seeds."""
+    from viewsel_ros.bundle import Bundle
+    from viewsel_ros.cli.main import main as cli_main
+    from viewsel_ros.sim.generate import generate
+    from viewsel_ros.sim.scenes import make_scene
+
+    base = tmp_path_factory.mktemp("sim_bundle")
+    with make_scene("insertion") as scene:
+        views = [v for v in scene.views if v.ring == "close" or v.generic]
+    bag = generate("insertion", SIM_BUNDLE_TRIALS, base / "bag", seed=5, scene_options={"views": views})
+    assert cli_main(["train", str(bag.bag), "--views", str(bag.views_file), "--out", str(base / "model"),
+                     "--folds", "5", "--repeats", "2", "--cache", str(base / "cache")]) == 0
+    bundle = Bundle.load(base / "model")
+    assert [v.name for v in bundle.views.views] == [v.name for v in views]
+    assert bundle.selection.get("iov"), "the bundle has an IOV (active selection)"
+    return base / "model"

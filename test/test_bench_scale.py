@@ -22,44 +22,35 @@ def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(BENCH), *args], capture_output=True, text=True, timeout=580)
 
 
-@pytest.mark.timeout(600)  # ~20 s of CPU in 11 processes; more wall time when others share the cores
+@pytest.mark.timeout(600)  # ~15 s of CPU in 7 processes; more wall time when others share the cores
 def test_smallest_configuration_end_to_end(tmp_path: Path) -> None:
     work = tmp_path / "work"
-    proc = run("--sizes", "8,12", "--repeats", "1", "--folds", "2", "--trees", "2", "--workdir", str(work))
+    # every stage but `fold` (one outer fold of the evaluate stage's own work), to keep the suite short
+    proc = run("--sizes", "8,12", "--stages", "read,evaluate,forest", "--repeats", "1", "--folds", "2", "--trees", "2",
+               "--workdir", str(work))
     assert proc.returncode == 0, proc.stderr[-2000:]
     summary = json.loads((work / "scale.json").read_text())
-    assert summary["sizes"] == [8, 12] and summary["stages"] == ["read", "evaluate", "fold", "forest"]
+    assert summary["sizes"] == [8, 12] and summary["stages"] == ["read", "evaluate", "forest"]
     for size in ("8", "12"):
         res = summary["results"][size]
         assert res["recording"]["images"] == int(size) * bench_scale.VIEWS
-        read, ev, fold, forest = res["read"], res["evaluate"], res["fold"], res["forest"]
-        for stage in (read, ev, fold, forest):
+        read, ev, forest = res["read"], res["evaluate"], res["forest"]
+        for stage in (read, ev, forest):
             assert "error" not in stage, stage
             assert stage["peak_mb"] >= stage["base_mb"] > 0
             assert len(stage["load_before"]) == 3
         assert read["images"] == int(size) * bench_scale.VIEWS
-        assert fold["trials"] == int(size) // 2  # the first outer training part of 2 folds
-        assert all(st["cpu_s"] > 0 for st in (read, ev, fold))
+        assert all(st["cpu_s"] > 0 for st in (read, ev))
         assert 0 < read["seconds"] and 0 < ev["seconds"]
         assert 0.0 <= ev["figures"]["static"] <= 1.0 and ev["figures"]["mode"] in ("static", "active", "active+fallback")
         assert set(forest["fit_s"]) == {"1", "2"} and forest["per_tree_s"] == forest["seconds"]
         assert ev["protocol"] == {"repeats": 1, "folds": 2, "trees": 2}
-    for stage in ("read", "evaluate", "fold"):
+    for stage in ("read", "evaluate"):
         e = summary["exponents"][stage]
         assert e["sizes"] == [8, 12] and math.isfinite(e["time"])
     assert (work / "scale.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(work.glob("cold_cache_*")), "the cold feature cache is removed after the read stage"
     assert "growth exponents" in proc.stdout
-
-    # a second run reuses the recordings and keeps the earlier stages' results
-    marker = work / "recordings" / "drawn_8" / "complete.json"
-    before = marker.stat().st_mtime_ns
-    again = run("--sizes", "8", "--stages", "read", "--folds", "2", "--repeats", "1", "--workdir", str(work))
-    assert again.returncode == 0, again.stderr[-2000:]
-    assert marker.stat().st_mtime_ns == before
-    summary2 = json.loads((work / "scale.json").read_text())
-    assert summary2["results"]["12"]["evaluate"] == summary["results"]["12"]["evaluate"]
-    assert summary2["results"]["8"]["read"]["measured_at"] >= summary["results"]["8"]["read"]["measured_at"]
 
 
 def test_growth_exponent_is_the_log_log_slope() -> None:

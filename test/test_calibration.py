@@ -131,7 +131,8 @@ def trained(tmp_path_factory):
     config.save(base / "views.yaml")
     write_two_sided_bag(base / "held_out", trials=N_HELD, seed=7)
     assert cli_main(["train", str(base / "train"), "--views", str(base / "views.yaml"), "--out", str(base / "model"),
-                     "--folds", "10", "--repeats", "1", "--cache", str(base / "cache")]) == 0
+                     "--folds", "10", "--repeats", "1", "--cache", str(base / "cache"),
+                     "--novelty-quantile", "0"]) == 0  # calibration only: no novelty scorers to fit
     return base, config, load_model(base / "model")
 
 

@@ -275,32 +275,7 @@ LIVE_TRIALS = 60
 #: the live verifier's fallback budget (active+fallback, at most 3 views per verification)
 LIVE_MAX_VIEWS = 3
 
-
-@pytest.fixture(scope="module")
-def sim_bundle(tmp_path_factory: Any) -> Path:
-    """A bundle trained by `viewsel train` from a generated insertion bag (6 views: the close ring and the
-    generic view, 60 trials, seed 5, 2 x 5-fold nested CV; the rig's live trials use seed 2)."""
-    from viewsel_ros.sim import scene as mr
-
-    if mr.mujoco is None:
-        pytest.skip(f"MuJoCo cannot be imported ({mr.MUJOCO_IMPORT_ERROR})")
-    from viewsel_ros.bundle import Bundle
-    from viewsel_ros.cli.main import main as cli_main
-    from viewsel_ros.sim.generate import generate
-    from viewsel_ros.sim.scenes import make_scene
-
-    base = tmp_path_factory.mktemp("executive")
-    try:
-        scene = make_scene("insertion")
-    except Exception as exc:  # noqa: BLE001 - no offscreen GL here
-        pytest.skip(f"MuJoCo cannot render offscreen here ({exc})")
-    with scene:
-        views = [v for v in scene.views if v.ring == "close" or v.generic]
-    bag = generate("insertion", 60, base / "bag", seed=5, scene_options={"views": views})
-    assert cli_main(["train", str(bag.bag), "--views", str(bag.views_file), "--out", str(base / "model"),
-                     "--folds", "5", "--repeats", "2", "--cache", str(base / "cache")]) == 0
-    assert Bundle.load(base / "model").selection.get("iov"), "the bundle has an IOV (active selection)"
-    return base / "model"
+# the bundle: conftest.sim_bundle (shared with test_sim_rig)
 
 
 def run_trial_behaviour(pt: Any, node: Node) -> Any:

@@ -438,26 +438,8 @@ def test_config_file_names_every_parameter_with_its_default(ros):
 LIVE_TRIALS = 60
 #: the live verifier's fallback budget (active+fallback, at most 3 views per verification)
 LIVE_MAX_VIEWS = 3
-TRAIN_TRIALS = 60
 
-
-@pytest.fixture(scope="module")
-def sim_bundle(tmp_path_factory, gl):
-    """A bundle trained by `viewsel train` from a generated insertion bag (6 views: the close ring and the
-    generic view, 60 trials, seed 5, 2 x 5-fold nested CV; the rig's trials use another seed)."""
-    from viewsel_ros.bundle import Bundle
-    from viewsel_ros.cli.main import main as cli_main
-    from viewsel_ros.sim.generate import generate
-    from viewsel_ros.sim.scenes import make_scene
-
-    base = tmp_path_factory.mktemp("sim_rig")
-    with make_scene("insertion") as scene:
-        views = [v for v in scene.views if v.ring == "close" or v.generic]
-    bag = generate("insertion", TRAIN_TRIALS, base / "bag", seed=5, scene_options={"views": views})
-    assert cli_main(["train", str(bag.bag), "--views", str(bag.views_file), "--out", str(base / "model"),
-                     "--folds", "5", "--repeats", "2", "--cache", str(base / "cache")]) == 0
-    assert [v.name for v in Bundle.load(base / "model").views.views] == [v.name for v in views]
-    return base / "model"
+# the bundle: conftest.sim_bundle (shared with test_executive)
 
 
 def test_live_run_with_the_verifier_gets_a_verdict_per_trial(sim_bundle):
