@@ -6,6 +6,7 @@ import os
 import shutil
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -71,22 +72,49 @@ def test_installed_executable_runs_from_install_space(colcon_install, tmp_path):
     assert str(site) in probe.stdout, probe.stdout + probe.stderr
 
 
-def test_installed_verifier_runs_over_dds_and_stops_on_sigint(colcon_install, tmp_path):
-    """`ros2 run viewsel_ros verifier` = lib/viewsel_ros/verifier: start that file as a real process
-    (from the install space, not the source tree) and drive it from this process over DDS."""
-    import signal
-
-    from diagnostic_msgs.msg import DiagnosticStatus
-
-    from rigs import Executive, FixedRigCamera, RosHarness, Scene
+def train_small_model(tmp_path: Path):
+    """A drawn 2-view bag trained into ``tmp_path / "model"`` by `viewsel train`; returns (config, views)."""
     from viewsel_ros.cli.main import main as cli_main
-    from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
+    from viewsel_ros.sim.drawn.rig import default_views, write_drawn_bag
 
     views = default_views(n_rings=1, per_ring=2, generic=False)
     config, _ = write_drawn_bag(tmp_path / "bag", trials=12, seed=5, views=views)
     config.save(tmp_path / "views.yaml")
     assert cli_main(["train", str(tmp_path / "bag"), "--views", str(tmp_path / "views.yaml"), "--out",
                      str(tmp_path / "model"), "--folds", "3", "--repeats", "1", "--cache", str(tmp_path / "c")]) == 0
+    return config, views
+
+
+@contextmanager
+def verdict_from_a_running_verifier(config, views, trial: str, connect_timeout: float, verdict_timeout: float):
+    """Drive a verifier running in another process over DDS: a fake fixed rig shows one success trial,
+    an executive triggers ``trial`` and waits for its verdict (checked), then yields the executive for
+    more calls; the harness must have seen no error."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from rigs import Executive, FixedRigCamera, RosHarness, Scene
+    from viewsel_ros.sim.drawn.rig import DrawnRig
+
+    _, images = DrawnRig(views, occlusion_rate=0.0, seed=8).trial("success")
+    with RosHarness() as h:
+        cam = FixedRigCamera(config, Scene(images), context=h.context)
+        ex = Executive(context=h.context)
+        h.spin(cam, ex)
+        ex.wait_connected(timeout=connect_timeout, cameras=list(cam.pubs.values()))
+        ex.trigger(trial)
+        status = ex.wait_verdict(trial, verdict_timeout)
+        assert status.name == f"viewsel/{trial}"
+        assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR), status.message
+        yield ex
+        assert not h.errors
+
+
+def test_installed_verifier_runs_over_dds_and_stops_on_sigint(colcon_install, tmp_path):
+    """`ros2 run viewsel_ros verifier` = lib/viewsel_ros/verifier: start that file as a real process
+    (from the install space, not the source tree) and drive it from this process over DDS."""
+    import signal
+
+    config, views = train_small_model(tmp_path)
     site = next((colcon_install / "viewsel_ros" / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(colcon_install / "viewsel_ros"),
                PYTHONUNBUFFERED="1")
@@ -96,19 +124,9 @@ def test_installed_verifier_runs_over_dds_and_stops_on_sigint(colcon_install, tm
                              "-p", f"model_dir:={tmp_path / 'model'}"],
                             env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        _, images = DrawnRig(views, occlusion_rate=0.0, seed=8).trial("success")
-        with RosHarness() as h:
-            cam = FixedRigCamera(config, Scene(images), context=h.context)
-            ex = Executive(context=h.context)
-            h.spin(cam, ex)
-            ex.wait_connected(timeout=30.0, cameras=list(cam.pubs.values()))
-            ex.trigger("installed_1")
-            status = ex.wait_verdict("installed_1", 20.0)
-            assert status.name == "viewsel/installed_1"
-            assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR), status.message
+        with verdict_from_a_running_verifier(config, views, "installed_1", 30.0, 20.0) as ex:
             reply = ex.call_verify(timeout=20.0)
             assert reply.message.split()[0] in ("success", "failure"), reply.message
-            assert not h.errors
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err[-2000:]

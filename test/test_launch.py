@@ -26,6 +26,7 @@ from pathlib import Path
 import pytest
 
 from test_colcon import colcon_install  # noqa: F401 - the colcon build fixture (an install tree)
+from test_colcon import train_small_model, verdict_from_a_running_verifier
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "viewsel_ros"
@@ -297,17 +298,7 @@ def test_installed_launch_files_load_and_their_actions(colcon_install, monkeypat
 @pytest.mark.skipif(not HAVE_LAUNCH_ROS or shutil.which("ros2") is None,
                     reason="needs launch_ros and the ros2 command (apt's ros-jazzy-ros-base, sourced)")
 def test_ros2_launch_starts_a_verifier_that_verifies(colcon_install, tmp_path):  # noqa: F811
-    from diagnostic_msgs.msg import DiagnosticStatus
-
-    from rigs import Executive, FixedRigCamera, RosHarness, Scene
-    from viewsel_ros.cli.main import main as cli_main
-    from viewsel_ros.sim.drawn.rig import DrawnRig, default_views, write_drawn_bag
-
-    views = default_views(n_rings=1, per_ring=2, generic=False)
-    config, _ = write_drawn_bag(tmp_path / "bag", trials=12, seed=5, views=views)
-    config.save(tmp_path / "views.yaml")
-    assert cli_main(["train", str(tmp_path / "bag"), "--views", str(tmp_path / "views.yaml"), "--out",
-                     str(tmp_path / "model"), "--folds", "3", "--repeats", "1", "--cache", str(tmp_path / "c")]) == 0
+    config, views = train_small_model(tmp_path)
     prefix = colcon_install / PACKAGE
     site = next((prefix / "lib").glob("python3*/site-packages"))
     env = dict(os.environ, PYTHONUNBUFFERED="1",
@@ -317,17 +308,8 @@ def test_ros2_launch_starts_a_verifier_that_verifies(colcon_install, tmp_path): 
                              f"model_dir:={tmp_path / 'model'}"],
                             env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        _, images = DrawnRig(views, occlusion_rate=0.0, seed=8).trial("success")
-        with RosHarness() as h:
-            cam = FixedRigCamera(config, Scene(images), context=h.context)
-            ex = Executive(context=h.context)
-            h.spin(cam, ex)
-            ex.wait_connected(timeout=60.0, cameras=list(cam.pubs.values()))
-            ex.trigger("launched_1")
-            status = ex.wait_verdict("launched_1", 30.0)
-            assert status.name == "viewsel/launched_1"
-            assert status.level in (DiagnosticStatus.OK, DiagnosticStatus.ERROR), status.message
-            assert not h.errors
+        with verdict_from_a_running_verifier(config, views, "launched_1", 60.0, 30.0):
+            pass
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)
         assert proc.returncode == 0, out[-3000:]
