@@ -332,7 +332,7 @@ def test_thresholds_are_chosen_on_training_data_preferring_fewer_views() -> None
     i0, i6 = 0, int(np.flatnonzero(grid == 0.6)[0])
     assert acc[1, i6] > acc[1, i0] + 0.1 and acc[2, i6] >= acc[1, i6]
     # the same figures through the public fallback function, on the out-of-fold ranking
-    rank = rank_by_scores(sel.score_a_ * sel.oof_scores_ + sel.score_b_, sel.static_rank_)
+    rank = sel.oof_rank()  # the out-of-fold ranking (score transform and stay bonus)
     for b in (1, 2, 3):
         for g, t in enumerate(grid):
             r = fallback_predict(rank, P, t, b, preds_per_view=pred)

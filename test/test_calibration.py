@@ -48,7 +48,6 @@ from viewsel_ros.evaluate.static import evaluate_static
 from viewsel_ros.io.bags import TrialReader
 from viewsel_ros.learn.active import ActiveSelector
 from viewsel_ros.learn.verdict_calibration import VerdictCalibrator, conclusions
-from viewsel_ros.runtime.active import rank_by_scores
 from viewsel_ros.runtime.fallback import fallback_path, fallback_predict
 from viewsel_ros.runtime.verify import verify
 from viewsel_ros.sim.drawn.two_sided import write_two_sided_bag
@@ -328,7 +327,7 @@ def test_stored_map_is_platt_on_the_out_of_fold_conclusions(trained, evaluation)
     sel, info = fit_active(ds.X("pooled"), ds.labels, folds=10, seed=0)
     np.testing.assert_allclose(sel.thresholds_, ActiveSelector.from_arrays(model.bundle.active).thresholds_)
     y = info["y_idx"]
-    rank = rank_by_scores(sel.score_a_ * sel.oof_scores_ + sel.score_b_, sel.static_rank_)
+    rank = sel.oof_rank()
     stored = model.bundle.selection["verdict_calibration"]
     assert set(stored) == {"active"}  # no map for the static ranking (learn/verdict_calibration.py says why)
     assert set(stored["active"]) == {str(b) for b in range(1, len(model.views) + 1)}

@@ -43,7 +43,6 @@ from viewsel_ros.learn.smo import platt
 from viewsel_ros.learn.static import rank_views
 from viewsel_ros.learn.verdict_calibration import CALIBRATED_RANKINGS, VerdictCalibrator
 from viewsel_ros.progress import Progress
-from viewsel_ros.runtime.active import rank_by_scores
 from viewsel_ros.runtime.fallback import FallbackPath, fallback_path, fallback_predict
 from viewsel_ros.runtime.linear import proba_from_decisions
 from viewsel_ros.runtime.verdict_calibration import VerdictCalibration
@@ -335,8 +334,9 @@ def risk_levels(max_miss_rate: float | None = None) -> list[float]:
 def oof_paths(selector: ActiveSelector, oof_pred: Any, oof_proba: Any, static_rank: Any) -> dict[str, FallbackPath]:
     """The fallback's out-of-fold conclusions on the training trials after 1..n views, per ranking.
 
-    ``active``: ranked by the selector's out-of-fold ``S`` margins through its score transform (the
-    ranking :class:`~viewsel_ros.learn.active.ActiveSelector` chooses its fallback thresholds on);
+    ``active``: ranked by the selector's out-of-fold ``S`` margins through its score transform and
+    stay bonus (:meth:`~viewsel_ros.learn.active.ActiveSelector.oof_rank`: the ranking the
+    selector chooses its fallback thresholds on);
     ``static``: ``static_rank`` for every trial. The probabilities and decisions are the detectors'
     out-of-fold ones the selector learned from (``fit_active``'s ``info["oof_pred"]``/``["oof_proba"]``).
 
@@ -353,8 +353,7 @@ def oof_paths(selector: ActiveSelector, oof_pred: Any, oof_proba: Any, static_ra
     if P.ndim == 3:
         P, pr = P[None], pr[None]
     R, m, n, k = P.shape
-    act = rank_by_scores(selector.score_a_ * selector.oof_scores_ + selector.score_b_, selector.static_rank_)
-    ranks = {"active": np.tile(act, (R, 1)),
+    ranks = {"active": np.tile(selector.oof_rank(), (R, 1)),
              "static": np.tile(np.asarray(static_rank, dtype=np.intp), (R * m, 1))}
     return {name: fallback_path(r, P.reshape(R * m, n, k), pr.reshape(R * m, n).astype(np.intp), selector.fusion)
             for name, r in ranks.items()}
@@ -603,9 +602,12 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         A JSON-ready dict with (at least) ``accuracy`` (nested active), ``std`` (across repeats),
         ``repeat_accuracies``, ``iov`` (the IOV of the all-data model), ``iov_errors``,
         ``iov_chosen`` {view: outer folds}, ``ocv_counts`` {view: test predictions},
-        ``one_image_rate``, ``oracle_accuracy``/``oracle_std``, ``static_accuracy``/``static_std``/
-        ``static_repeat_accuracies``, ``fallback`` {budget: accuracy}, ``fallback_std``,
-        ``fallback_repeat_accuracies``, ``mean_views_used`` and ``mean_images`` {budget: mean},
+        ``one_image_rate``, ``stay_bonus`` (the all-data model's stay bonus), ``stay_bonus_median``
+        (over the outer folds' selectors), ``static_ocv_rate`` (fraction of outer test predictions
+        whose OCV is the fold's static top view), ``oracle_accuracy``/``oracle_std``,
+        ``static_accuracy``/``static_std``/``static_repeat_accuracies``, ``fallback`` {budget:
+        accuracy}, ``fallback_std``, ``fallback_repeat_accuracies``, ``mean_views_used`` and
+        ``mean_images`` {budget: mean},
         ``fallback_threshold`` {budget: threshold of the all-data model}, ``fallback_thresholds_chosen``
         {budget: {threshold: outer folds}}, ``generic_view_accuracy`` {view: accuracy} (when generic
         views exist), ``mean_view_accuracy``, ``mode`` {mode, budget, reason, gains}, ``repeats``,
@@ -711,7 +713,7 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         followed = "static" if sel.context_free_ else "active"  # the ranking the verifier reports as (no IOV image)
         raw = {"static_conf": proba_te[rows, st, pred_te[:, st]],
                "active_conf": proba_te[rows, rank[:, 0], pred_te[rows, rank[:, 0]]], "fb_conf": fb.confidence}
-        out = {"iov": sel.iov_, "ocv": rank[:, 0], "static": st,
+        out = {"iov": sel.iov_, "ocv": rank[:, 0], "static": st, "stay_bonus": sel.stay_bonus_,
                "active": pred_te[rows, rank[:, 0]], "fb_pred": fb.pred, "fb_used": fb.n_used, "fb_img": fb.images,
                "thresholds": sel.thresholds_[np.asarray(blist) - 1],
                # the verdicts' raw confidences (the calibrated probability of the decided class: static,
@@ -742,6 +744,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
     conf = {"static": np.empty((R, m)), "active": np.empty((R, m)), "fallback": np.empty((nb, R, m))}
     raw_conf = {"static": np.empty((R, m)), "active": np.empty((R, m)), "fallback": np.empty((nb, R, m))}
     iovs = np.empty(F, dtype=np.intp)
+    stayed = np.empty((R, m), dtype=bool)  # the OCV is the fold's static top view
+    bonuses = np.empty(F)
     thr = np.empty((F, nb))
     for f, (_, te) in enumerate(outer):
         res, r = results[f], rep_of[f]
@@ -757,6 +761,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         raw_conf["static"][r, te], raw_conf["active"][r, te] = res["raw"]["static_conf"], res["raw"]["active_conf"]
         raw_conf["fallback"][:, r, te] = res["raw"]["fb_conf"]
         iovs[f] = res["iov"]
+        stayed[r, te] = res["ocv"] == res["static"]
+        bonuses[f] = res["stay_bonus"]
         thr[f] = res["thresholds"]
 
     def figures(pred: np.ndarray) -> tuple[float, float, list[float]]:
@@ -804,6 +810,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         "iov_chosen": counts_of(iovs),
         "ocv_counts": counts_of(ocv),
         "one_image_rate": float(np.mean(fb_img[0] == 1)),
+        "stay_bonus": float(full.stay_bonus_),
+        "stay_bonus_median": float(np.median(bonuses)),
+        "static_ocv_rate": float(stayed.mean()),
         "oracle_accuracy": float(o_mean[0]),
         "oracle_std": float(o_std[0]),
         "static_accuracy": s_acc,

@@ -19,20 +19,25 @@ from sklearn.base import BaseEstimator
 from sklearn.model_selection import RepeatedKFold
 
 from viewsel_ros.errors import BundleError, ConfigError, DataError
+from viewsel_ros.learn.mode import paired_gain
 from viewsel_ros.learn.smo import fold_grams_views, platt, solve_shared_grams, standardize_stats
 from viewsel_ros.runtime.active import (
     ACTIVE_ARRAYS_FORMAT,
     DEGENERATE_SCORE,
+    STAY_BONUS,
     ActiveRuntime,
+    active_scores,
     check_active_arrays,
     rank_by_scores,
 )
 from viewsel_ros.runtime.fallback import FUSIONS, fallback_path, views_used
 
 __all__ = [
+    "DEFAULT_STAY_SE",
     "DEFAULT_THRESHOLD",
     "IOV_CRITERIA",
     "SCORES",
+    "STAY_RULES",
     "THRESHOLD_GRID",
     "ActiveSelector",
     "majority_correct",
@@ -48,6 +53,11 @@ DEFAULT_THRESHOLD = 0.9
 IOV_CRITERIA = ("error", "ocv_accuracy")
 #: Score rules of :class:`ActiveSelector` (``"margin"``: the paper's).
 SCORES = ("margin", "calibrated")
+#: Named stay rules of :class:`ActiveSelector` (``"off"``: the paper's Algorithm 2; a number >= 0 is a fixed bonus).
+STAY_RULES = ("auto", "off")
+#: Default ``stay_se``: ``stay="auto"`` stays when the static view's out-of-fold hits beat Algorithm
+#: 2's by more than this many standard errors of their per-trial paired difference.
+DEFAULT_STAY_SE = 0.9
 #: Memory budget (bytes) of one block of candidates' fold Gram matrices in ActiveSelector.fit.
 _GRAM_BLOCK_BYTES = 64 * 2**20
 
@@ -164,6 +174,30 @@ class ActiveSelector(BaseEstimator):
     stored as ``score = score_a * margin + score_b`` (the logit of that probability; ``a = 1, b = 0``
     for ``"margin"`` and for degenerate views), so the runtime formula is the same.
 
+    **Stay bonus** (``stay``; *departure from the paper*). Algorithm 2 moves to whichever view has
+    the largest score, even where one view (the static top view, ``static_rank[0]``) is informative
+    in almost every trial: there the noise of the other views' scores only costs accuracy. The
+    ranking therefore adds a bonus to the static top view's score (:func:`~viewsel_ros.runtime.active.active_scores`,
+    the one formula the runtime ranks by): another view becomes the OCV only when its score beats
+    the static view's by more than the bonus. ``stay="auto"`` chooses, inside the training trials
+    and with no extra SVM fit, between bonus 0 (Algorithm 2) and ``STAY_BONUS`` (the static view
+    first, unless another view was always right): on the out-of-fold scores (``oof_scores_``
+    through the score transform), count per training trial whether the first view's detector is
+    right (``correct``) under each; stay when the static view's hits exceed Algorithm 2's by more
+    than ``stay_se`` standard errors of the per-trial paired difference, else keep Algorithm 2.
+    The rule leans to Algorithm 2 because the static view's training hits are optimistic: it is the
+    view with the most hits on these very labels (the winner's curse), while Algorithm 2's view is
+    chosen per trial from held-out margins. (A per-trial bonus between the two, chosen by the
+    out-of-fold hits over the sorted score gaps, was tried and lost on both real scenes: there the
+    held-out accuracy at a fixed bonus moved monotonically from one end to the other.)
+    ``stay_accuracy_`` holds both out-of-fold accuracies. ``stay="off"`` (or 0) is the paper's rule;
+    a number is a fixed bonus. The bonus is chosen before the fallback thresholds, which are
+    simulated on the same ranking; the IOV criterion (Algorithm 1) is unchanged. The bonus is part
+    of the one ranking every budget follows, so a staying selector's fallback also starts at the
+    static view (and its thresholds, chosen on the same optimistic labels, stop there more often):
+    on ``bags/insertion_40`` that costs the larger fallback budgets accuracy (README, *Static,
+    active and fallback selection*); ``stay="off"`` keeps the paper's ranking for them.
+
     **Fallback thresholds.** When ``fit`` also gets the training trials' out-of-fold calibrated
     probabilities (``oof_proba``), predictions (``oof_pred``) and labels (``y_idx``), and
     ``threshold="auto"``, the threshold of every budget b is chosen from ``threshold_grid`` by the
@@ -184,6 +218,10 @@ class ActiveSelector(BaseEstimator):
         score: ``"margin"`` (the paper) or ``"calibrated"`` (see above).
         iov_criterion: ``"error"`` (the paper: mean cross-validated SVM error) or
             ``"ocv_accuracy"`` (see above).
+        stay: ``"auto"`` (learn the stay bonus, see above), ``"off"`` (the paper's Algorithm 2,
+            bonus 0) or a fixed bonus >= 0 in score units.
+        stay_se: (``stay="auto"``) standard errors by which the static view's out-of-fold hits must
+            beat Algorithm 2's for the selector to stay.
         random_state: seed of the error-estimate folds.
 
     Attributes:
@@ -204,6 +242,10 @@ class ActiveSelector(BaseEstimator):
         static_rank_: (n,) the tie-break order.
         oof_scores_: (m, n) out-of-fold ``S_{v,iov}`` margins on the training trials (mean over
             error repeats), before the score transform.
+        stay_bonus_: the bonus added to the static top view's score (0: the paper's rule).
+        stay_accuracy_: (2,) out-of-fold accuracy of the first-ranked view on the training trials
+            with bonus 0 (Algorithm 2) and with ``STAY_BONUS`` (the static view; NaN when loaded from
+            arrays without them).
         thresholds_: (n,) fallback threshold of each budget (``thresholds_[b - 1]``).
         threshold_accuracy_: (n, len(grid)) simulated training accuracy per budget and threshold
             (NaN when thresholds were not chosen from data).
@@ -212,7 +254,8 @@ class ActiveSelector(BaseEstimator):
     def __init__(self, C: float = 1.0, tol: float = 1e-3, class_weight: str | None = None, error_folds: int = 5,
                  error_repeats: int = 1, threshold: float | str = "auto",
                  threshold_grid: Sequence[float] = THRESHOLD_GRID, fusion: str = "logsum", score: str = "margin",
-                 iov_criterion: str = "error", random_state: int | None = 0) -> None:
+                 iov_criterion: str = "error", stay: float | str = "auto", stay_se: float = DEFAULT_STAY_SE,
+                 random_state: int | None = 0) -> None:
         self.C = C
         self.tol = tol
         self.class_weight = class_weight
@@ -223,6 +266,8 @@ class ActiveSelector(BaseEstimator):
         self.fusion = fusion
         self.score = score
         self.iov_criterion = iov_criterion
+        self.stay = stay
+        self.stay_se = stay_se
         self.random_state = random_state
 
     # -- fitting
@@ -255,6 +300,18 @@ class ActiveSelector(BaseEstimator):
         elif not (isinstance(self.threshold, (int, float, np.number)) and np.isfinite(float(self.threshold))):
             raise ConfigError(f"{w}.threshold", f"must be 'auto' or a finite number, got {self.threshold!r}",
                               "use 'auto' or e.g. 0.9")
+        if isinstance(self.stay, str):
+            stay_ok = self.stay in STAY_RULES
+        else:
+            stay_ok = isinstance(self.stay, (int, float, np.number)) and not isinstance(self.stay, bool) and \
+                bool(np.isfinite(float(self.stay))) and float(self.stay) >= 0
+        if not stay_ok:
+            raise ConfigError(f"{w}.stay", f"must be 'auto', 'off' or a finite number >= 0, got {self.stay!r}",
+                              "use stay='auto' (learned), 'off' (the paper's rule) or e.g. 0.5")
+        if isinstance(self.stay_se, bool) or not isinstance(self.stay_se, (int, float, np.number)) or \
+                not (np.isfinite(float(self.stay_se)) and float(self.stay_se) >= 0):
+            raise ConfigError(f"{w}.stay_se", f"must be a finite number >= 0, got {self.stay_se!r}",
+                              f"use e.g. stay_se={DEFAULT_STAY_SE}")
         g = np.asarray(self.threshold_grid, dtype=np.float64) if len(self.threshold_grid) else np.empty(0)
         if g.ndim != 1 or g.size == 0 or not np.isfinite(g).all():
             raise ConfigError(f"{w}.threshold_grid",
@@ -331,6 +388,7 @@ class ActiveSelector(BaseEstimator):
         self.static_rank_ = sr
         self.oof_scores_ = oof[iov].mean(axis=0)
         self._fit_score_transform(lab, degenerate)
+        self._fit_stay(lab)
         self._fit_iov_svms(X[:, iov, :], lab, degenerate)
         self.thresholds_ = np.full(n, DEFAULT_THRESHOLD)
         self.context_free_ = not self.runtime().needs_iov_image
@@ -421,6 +479,35 @@ class ActiveSelector(BaseEstimator):
         self.score_a_ = a
         self.score_b_ = b
 
+    def _fit_stay(self, lab: np.ndarray) -> None:
+        """The stay bonus (see the class doc) from the out-of-fold scores of the training trials."""
+        m = lab.shape[0]
+        sr = self.static_rank_
+        rows = np.arange(m)
+
+        def hits(bonus: float) -> np.ndarray:  # (m,) the first-ranked view's detector was right
+            first = rank_by_scores(active_scores(self.oof_scores_, self.score_a_, self.score_b_, sr, bonus), sr)[:, 0]
+            return lab[rows, first]
+
+        move, stay = hits(0.0), hits(STAY_BONUS)
+        if self.stay == "off":
+            bonus = 0.0
+        elif self.stay != "auto":
+            bonus = float(self.stay)
+        else:
+            gain, se = paired_gain(stay, move)  # over the training trials
+            bonus = STAY_BONUS if gain > float(self.stay_se) * se else 0.0
+        self.stay_bonus_ = float(bonus)
+        self.stay_accuracy_ = np.array([move.mean(), stay.mean()], dtype=np.float64)
+
+    def oof_rank(self) -> np.ndarray:
+        """(m, n) the training trials' views best first by their out-of-fold scores (:func:`active_scores`,
+        the stay bonus included): the ranking the fallback thresholds and :func:`~viewsel_ros.evaluate.active.oof_paths`
+        simulate."""
+        self._check_fitted()
+        return rank_by_scores(active_scores(self.oof_scores_, self.score_a_, self.score_b_, self.static_rank_,
+                                            self.stay_bonus_), self.static_rank_)
+
     def _fit_thresholds(self, y_idx: Any, oof_pred: Any, oof_proba: Any, m: int, n: int) -> None:
         grid = np.asarray(self.threshold_grid, dtype=np.float64)
         self.threshold_accuracy_ = np.full((n, grid.size), np.nan)
@@ -446,7 +533,7 @@ class ActiveSelector(BaseEstimator):
                             f"{np.shape(oof_proba)} do not match {m} trials and {n} views",
                             "pass y_idx (m,), oof_pred ([R,] m, n) ints and oof_proba ([R,] m, n, k)")
         R = P.shape[0]
-        rank = np.tile(rank_by_scores(self.score_a_ * self.oof_scores_ + self.score_b_, self.static_rank_), (R, 1))
+        rank = np.tile(self.oof_rank(), (R, 1))
         path = fallback_path(rank, P.reshape(R * m, n, -1), pr.reshape(R * m, n), self.fusion)
         right = path.pred == np.tile(yi, R)[:, None]  # (T, n): right after j+1 views
         T = R * m
@@ -471,10 +558,11 @@ class ActiveSelector(BaseEstimator):
         """The numpy-only runtime twin (same arrays, same math)."""
         self._check_fitted()
         return ActiveRuntime(self.iov_, self.mean_, self.scale_, self.coef_, self.intercept_, self.static_rank_,
-                             self.thresholds_, self.fusion, self.score_a_, self.score_b_)
+                             self.thresholds_, self.fusion, self.score_a_, self.score_b_, self.stay_bonus_)
 
     def scores(self, x_iov: Any) -> np.ndarray:
-        """``S_{v,iov}`` margins toward "view v is right": (n,) for a (D,) vector, (T, n) for (T, D)."""
+        """Ranking scores of "view v is right" (``S_{v,iov}`` margins through the score transform, the
+        stay bonus on the static top view): (n,) for a (D,) vector, (T, n) for (T, D)."""
         return self.runtime().scores(x_iov)
 
     def rank(self, x_iov: Any) -> np.ndarray:
@@ -489,7 +577,7 @@ class ActiveSelector(BaseEstimator):
         """1 when the OCV is the IOV (or the ranking needs no image), else 2."""
         return self.runtime().images_needed(ocv)
 
-    # -- plain arrays (model bundle)
+    # -- plain arrays (model bundle); the stay entries are optional (older arrays: the paper's rule)
     _ARRAY_KEYS = ("format", "iov", "mean", "scale", "coef", "intercept", "score_a", "score_b", "static_rank",
                    "thresholds", "fusion", "score",
                    "errors", "view_errors", "ocv_accuracy", "candidate_ranking", "iov_criterion", "degenerate",
@@ -530,6 +618,10 @@ class ActiveSelector(BaseEstimator):
             "threshold": np.array(str(self.threshold)),
             "threshold_grid": np.asarray(self.threshold_grid, dtype=np.float64),
             "random_state": np.array(-1 if self.random_state is None else int(self.random_state)),
+            "stay": np.array(str(self.stay)),
+            "stay_se": np.array(float(self.stay_se)),
+            "stay_bonus": np.array(float(self.stay_bonus_)),
+            "stay_accuracy": np.asarray(self.stay_accuracy_, dtype=np.float64),
         }
 
     @classmethod
@@ -549,6 +641,23 @@ class ActiveSelector(BaseEstimator):
             if np.asarray(d[key]).shape != (n,):
                 raise BundleError(where, f"{key} has shape {np.asarray(d[key]).shape}, expected ({n},)",
                                   "retrain with `viewsel train`")
+        if "stay" in d:
+            text = str(np.asarray(d["stay"]))
+            try:
+                ok = text in STAY_RULES or (np.isfinite(float(text)) and float(text) >= 0)
+            except ValueError:
+                ok = False
+            if not ok:
+                raise BundleError(where, f"stay is {text!r}, expected 'auto', 'off' or a number >= 0",
+                                  "retrain with `viewsel train`")
+        if "stay_se" in d:
+            se = np.asarray(d["stay_se"])
+            if se.shape != () or se.dtype.kind != "f" or not np.isfinite(se) or float(se) < 0:
+                raise BundleError(where, f"stay_se is {se.tolist()!r}, expected one finite float >= 0",
+                                  "retrain with `viewsel train`")
+        if "stay_accuracy" in d and np.asarray(d["stay_accuracy"]).shape != (2,):
+            raise BundleError(where, f"stay_accuracy has shape {np.asarray(d['stay_accuracy']).shape}, expected (2,)",
+                              "retrain with `viewsel train`")
 
     @classmethod
     def from_arrays(cls, d: Mapping[str, np.ndarray]) -> ActiveSelector:
@@ -567,6 +676,7 @@ class ActiveSelector(BaseEstimator):
                   threshold_grid=tuple(float(v) for v in np.asarray(d["threshold_grid"])),
                   fusion=str(np.asarray(d["fusion"])), score=str(np.asarray(d["score"])),
                   iov_criterion=str(np.asarray(d["iov_criterion"])),
+                  stay=_stay_param(d.get("stay")), stay_se=float(np.asarray(d.get("stay_se", DEFAULT_STAY_SE))),
                   random_state=None if rs < 0 else rs)
         sel.iov_ = int(np.asarray(d["iov"]))
         for key in ("mean", "scale", "coef", "intercept", "score_a", "score_b", "thresholds", "errors", "view_errors",
@@ -576,8 +686,16 @@ class ActiveSelector(BaseEstimator):
         sel.static_rank_ = np.asarray(d["static_rank"], dtype=np.intp).copy()
         sel.candidate_ranking_ = np.asarray(d["candidate_ranking"], dtype=np.intp).copy()
         sel.degenerate_ = np.asarray(d["degenerate"], dtype=np.int8).copy()
+        sel.stay_bonus_ = float(np.asarray(d.get("stay_bonus", 0.0)))
+        sel.stay_accuracy_ = np.asarray(d.get("stay_accuracy", np.full(2, np.nan)), dtype=np.float64).copy()
         sel.n_views_, sel.n_features_in_ = sel.coef_.shape
         sel.context_free_ = not sel.runtime().needs_iov_image
         return sel
 
 
+def _stay_param(value: Any) -> float | str:
+    """The ``stay`` parameter from its stored text (arrays without it predate the bonus: ``"off"``)."""
+    if value is None:
+        return "off"
+    text = str(np.asarray(value))
+    return text if text in STAY_RULES else float(text)

@@ -13,13 +13,16 @@ import numpy as np
 
 from viewsel_ros.errors import DataError
 
-__all__ = ["MODES", "select_mode"]
+__all__ = ["MODES", "paired_gain", "select_mode"]
 
 #: Modes :func:`select_mode` chooses from, simplest first.
 MODES = ("static", "active", "active+fallback")
 
 
-def _paired_gain(complex_accs: np.ndarray, simple_accs: np.ndarray) -> tuple[float, float]:
+def paired_gain(complex_accs: Any, simple_accs: Any) -> tuple[float, float]:
+    """Mean of the paired per-repeat differences ``complex - simple`` and its standard error
+    (sample std / sqrt(repeats); 0 with one repeat): the same outer splits give both figures."""
+    complex_accs, simple_accs = np.asarray(complex_accs, dtype=np.float64), np.asarray(simple_accs, dtype=np.float64)
     d = complex_accs - simple_accs
     se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else 0.0
     return float(d.mean()), se
@@ -79,7 +82,7 @@ def select_mode(static_accs: Any, active_accs: Any, fallback_accs: Mapping[Any, 
               f"> {z:g} paired standard errors")
     best_simpler = float(s.mean())
     for name, b, v in cands:
-        g, se = _paired_gain(v, cur)
+        g, se = paired_gain(v, cur)
         label = name if name == "active" else f"{name} (budget {b})"
         cur_label = cur_name if cur_name != "active+fallback" else f"{cur_name} (budget {cur_b})"
         won = g > margin and g > z * se and float(v.mean()) >= best_simpler

@@ -7,6 +7,14 @@ score, ties by the static rank. A view whose detector was always (never) right i
 ``coef = 0`` and a constant ``intercept = +DEGENERATE_SCORE`` (``-DEGENERATE_SCORE``), so the same
 linear formula covers it. :class:`viewsel_ros.learn.active.ActiveSelector` learns these arrays and
 predicts through :class:`ActiveRuntime`.
+
+*Departure from the paper* (the stay bonus, ``stay_bonus``): the score of the static top view
+(``static_rank[0]``) gets ``+ stay_bonus``, so another view becomes the OCV only when its score
+beats the static view's by more than the bonus (ties keep the static view). ``stay_bonus = 0`` is
+the paper's Algorithm 2; arrays without the entry (older bundles) load with 0. The bonus is
+learned inside the training trials (:class:`~viewsel_ros.learn.active.ActiveSelector`, ``stay``).
+:func:`active_scores` is the one formula of the ranking scores, used for the run-time scores and
+for the out-of-fold scores the selector learns its bonus and fallback thresholds on.
 """
 
 from __future__ import annotations
@@ -20,13 +28,37 @@ from viewsel_ros.errors import BundleError, DataError
 from viewsel_ros.runtime.fallback import FUSIONS
 from viewsel_ros.runtime.linear import RETRAIN, features_2d, linear_decisions
 
-__all__ = ["ACTIVE_ARRAYS_FORMAT", "DEGENERATE_SCORE", "ActiveRuntime", "check_active_arrays", "rank_by_scores"]
+__all__ = ["ACTIVE_ARRAYS_FORMAT", "DEGENERATE_SCORE", "STAY_BONUS", "ActiveRuntime", "active_scores",
+           "check_active_arrays", "rank_by_scores"]
 
 #: ``format`` entry of an active selector's arrays (:meth:`viewsel_ros.learn.active.ActiveSelector.to_arrays`).
 ACTIVE_ARRAYS_FORMAT = "viewsel.active/1"
 #: Constant score of a view whose detector was always (+) or never (-) right in training. Linear
 #: SVM margins on standardized features are O(1) to O(100), so this dominates every trained score.
 DEGENERATE_SCORE = 1e6
+#: The stay bonus of a selector that stays (``ActiveSelector(stay="auto")``): it keeps the static top
+#: view first against every trained (non-constant) score, but not against a view that was always
+#: right in training (its constant ``+DEGENERATE_SCORE``), which still wins.
+STAY_BONUS = DEGENERATE_SCORE / 2
+
+
+def active_scores(margins: np.ndarray, score_a: np.ndarray, score_b: np.ndarray, static_rank: np.ndarray,
+                  stay_bonus: float = 0.0) -> np.ndarray:
+    """The ranking scores ``score_a * margin + score_b``, plus ``stay_bonus`` on the static top view.
+
+    Args:
+        margins: (n,) or (T, n) ``S_{v,iov}`` margins.
+        score_a, score_b: (n,) the score transform.
+        static_rank: (n,) views best first by static accuracy; ``static_rank[0]`` gets the bonus.
+        stay_bonus: >= 0 (0: the paper's Algorithm 2).
+
+    Returns:
+        float array shaped like ``margins``.
+    """
+    s = np.asarray(score_a, dtype=np.float64) * np.asarray(margins, dtype=np.float64) + np.asarray(score_b)
+    if stay_bonus:
+        s[..., int(np.asarray(static_rank)[0])] += float(stay_bonus)
+    return s
 
 
 def rank_by_scores(scores: np.ndarray, static_rank: np.ndarray) -> np.ndarray:
@@ -101,6 +133,11 @@ def check_active_arrays(d: Mapping[str, np.ndarray], n_views: int | None = None,
         raise BundleError(where, f"iov must be a view index in 0..{n - 1}, got {iov.tolist()}", fix)
     if str(np.asarray(d["fusion"])) not in FUSIONS:
         raise BundleError(where, f"unknown fusion {str(np.asarray(d['fusion']))!r}", f"one of {FUSIONS}; {fix}")
+    if "stay_bonus" in d:  # optional: older arrays (without it) mean the paper's rule, bonus 0
+        sb = np.asarray(d["stay_bonus"])
+        if sb.shape != () or sb.dtype.kind != "f" or not np.isfinite(sb) or float(sb) < 0:
+            raise BundleError(where, f"stay_bonus must be one finite float >= 0, got {sb.tolist()!r} ({sb.dtype})",
+                              fix)
 
 
 class ActiveRuntime:
@@ -113,13 +150,14 @@ class ActiveRuntime:
         static_rank: (n,) views best first by static accuracy (tie-break of the scores).
         thresholds: (n,) fallback threshold for each budget (``thresholds[b - 1]``; budget 1 never
             falls back).
+        stay: the stay bonus added to the static top view's score (0: the paper's rule).
         fusion: the fallback's fusion rule.
         n_views, n_features: sizes.
     """
 
     def __init__(self, iov: int, mean: np.ndarray, scale: np.ndarray, coef: np.ndarray, intercept: np.ndarray,
                  static_rank: np.ndarray, thresholds: np.ndarray, fusion: str = "logsum",
-                 score_a: np.ndarray | None = None, score_b: np.ndarray | None = None) -> None:
+                 score_a: np.ndarray | None = None, score_b: np.ndarray | None = None, stay: float = 0.0) -> None:
         self.iov = int(iov)
         self.mean = np.asarray(mean, dtype=np.float64)
         self.scale = np.asarray(scale, dtype=np.float64)
@@ -131,6 +169,7 @@ class ActiveRuntime:
         n = self.coef.shape[0]
         self.score_a = np.ones(n) if score_a is None else np.asarray(score_a, dtype=np.float64)
         self.score_b = np.zeros(n) if score_b is None else np.asarray(score_b, dtype=np.float64)
+        self.stay = float(stay)
 
     @classmethod
     def from_arrays(cls, d: Mapping[str, np.ndarray], where: str = "active") -> ActiveRuntime:
@@ -143,7 +182,8 @@ class ActiveRuntime:
         return cls(int(np.asarray(d["iov"])), np.asarray(d["mean"]).copy(), np.asarray(d["scale"]).copy(),
                    np.asarray(d["coef"]).copy(), np.asarray(d["intercept"]).copy(),
                    np.asarray(d["static_rank"]).copy(), np.asarray(d["thresholds"]).copy(),
-                   str(np.asarray(d["fusion"])), np.asarray(d["score_a"]).copy(), np.asarray(d["score_b"]).copy())
+                   str(np.asarray(d["fusion"])), np.asarray(d["score_a"]).copy(), np.asarray(d["score_b"]).copy(),
+                   float(np.asarray(d.get("stay_bonus", 0.0))))
 
     @property
     def n_views(self) -> int:
@@ -159,9 +199,11 @@ class ActiveRuntime:
         return bool(np.any((self.coef != 0.0).any(axis=1) & (self.score_a != 0.0)))
 
     def scores(self, x_iov: Any) -> np.ndarray:
-        """Scores of "view v is right" from the IOV image: (n,) for one (D,) vector, (T, n) for (T, D)."""
+        """Ranking scores of "view v is right" from the IOV image (:func:`active_scores`, the stay
+        bonus included): (n,) for one (D,) vector, (T, n) for (T, D)."""
         A, single = features_2d(x_iov, self.n_features, "active selector: IOV features")
-        s = self.score_a * linear_decisions(A, self.mean, self.scale, self.coef, self.intercept) + self.score_b
+        s = active_scores(linear_decisions(A, self.mean, self.scale, self.coef, self.intercept), self.score_a,
+                          self.score_b, self.static_rank, self.stay)
         return s[0] if single else s
 
     def rank(self, x_iov: Any) -> np.ndarray:
