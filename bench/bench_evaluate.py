@@ -97,10 +97,9 @@ def main() -> None:
     rep = json.loads((base / "r3.json").read_text())
     print(f"evaluate --features pooled,pyramid (warm cache): {both:.1f} s")
     print("feature comparison, 10 repeats × 10-fold CV on the same (paired) splits:")
-    for kind, per in rep["features_compared"].items():
-        s = per["svm"]
-        print(f"  {kind:<8} best view {s['best_view']} {100 * s['best_view_accuracy']:.1f} %  "
-              f"static (nested) {100 * s['static_accuracy']:.1f} %  mean view {100 * s['mean_view_accuracy']:.1f} %")
+    for c in rep["ablation"]["columns"]:
+        print(f"  {c['name']:<28} best view {c['best_view']['view']} {100 * c['best_view']['accuracy']:.1f} %  "
+              f"static (nested) {100 * c['static']['accuracy']:.1f} %  mean view {100 * c['mean_view']:.1f} %")
     if args.against is not None:
         mine = str(Path(__file__).resolve().parents[1])
         trees = {"against": (str(args.against.resolve()), base / "cache_against"), "this tree": (mine, base / "cache")}

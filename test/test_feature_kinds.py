@@ -151,12 +151,14 @@ def _err(capsys) -> str:
                                "'efficientnet_lite0' has no output 'stage8'"),
     (["--backbone", LITE2, "--features", "pooled,fmap+stage6"], "viewsel: error: --features: feature kind "
                                                                  "'fmap+stage6' joins 'fmap'"),
+    (["--backbone", f"{LITE0},resnet9000"], "viewsel: error: --backbone: unknown backbone 'resnet9000'"),
+    (["--backbone", f"{LITE0},{LITE0}"], f"viewsel: error: --backbone: '{LITE0}' is named twice "
+                                         "(fix: name each backbone once)"),
+    (["--backbone", ","], "viewsel: error: --backbone: no backbone name in ','"),
 ])
 @pytest.mark.parametrize("verb", ["evaluate", "train"])
 def test_cli_refuses_bad_backbone_and_kinds_before_any_work(rig, tmp_path, capsys, verb, argv, needle):
     out = ["--report", str(tmp_path / "r.json")] if verb == "evaluate" else ["--out", str(tmp_path / "m")]
-    if verb == "train" and "," in argv[-1]:
-        argv = argv[:-1] + [argv[-1].split(",")[1]]
     code = main([verb, str(rig["bag"]), "--views", str(rig["views"]), *out, "--cache", str(tmp_path / "c"),
                  *argv])
     assert code == 2
@@ -182,10 +184,54 @@ def test_evaluate_with_the_second_backbone_compares_stage_kinds(rig, tmp_path):
     r = json.loads(report.read_text())
     assert r["backbone"] == {"name": LITE2, "sha256": BACKBONES[LITE2].sha256}
     assert r["features"] == "pooled"
-    assert set(r["features_compared"]) == {"pooled", "stage6", "pooled+stage6"}
+    assert [c["name"] for c in r["ablation"]["columns"]] == [f"{LITE2}/{k}" for k in ("pooled", "stage6",
+                                                                                      "pooled+stage6")]
+    assert [c["dim"] for c in r["ablation"]["columns"]] == [1280, 208, 1280 + 208]
     # the cache holds only the second backbone's entries for this rig (one directory per backbone)
     entries = sorted(p.name for p in rig["cache"].iterdir() if p.name != "thumbnails")
     assert entries == [f"{LITE2}-{BACKBONES[LITE2].sha256[:16]}"]
+
+
+def test_two_backbones_are_the_ablation_on_one_set_of_splits(rig, tmp_path, capsys):
+    report, html = tmp_path / "r.json", tmp_path / "r.html"
+    code = main(["evaluate", str(rig["bag"]), "--views", str(rig["views"]), "--report", str(report),
+                 "--html", str(html), "--backbone", f"{LITE0},{LITE2}", "--features", "pooled,stage6",
+                 "--folds", "4", "--repeats", "2", "--cache", str(rig["cache"])])
+    assert code == 0
+    r = json.loads(report.read_text())
+    ab = r["ablation"]
+    names = [f"{b}/{k}" for b in (LITE0, LITE2) for k in ("pooled", "stage6")]
+    assert [c["name"] for c in ab["columns"]] == names and ab["reference"] == names[0]
+    # the rest of the report is about the first combination; every column has its nested active figure
+    assert r["backbone"]["name"] == LITE0 and r["features"] == "pooled"
+    assert ab["columns"][0]["static"]["accuracy"] == r["detectors"]["svm"]["static"]["accuracy"]
+    assert ab["columns"][0]["active"]["accuracy"] == r["active"]["svm"]["accuracy"]
+    assert all(c["active"] is not None and "active" in c["difference"] for c in ab["columns"])
+    assert sum(ab["auto"]["chosen"].values()) == 4 * 2
+    out = capsys.readouterr().out
+    assert "[ablation: SVM" in out and f"{LITE2}/stage6" in out and "chosen inside each outer fold" in out
+    page = html.read_text()
+    table = page.split('id="ablation"')[1].split("</section>")[0]
+    assert "<b>stage6</b>" in table and "lite2" in table and "Δ static" in table and "active, nested" in table
+    assert "Chosen inside each training fold" in table
+
+
+def test_train_features_auto_keeps_the_nested_choice_and_says_why(rig, tmp_path, capsys):
+    out, report = tmp_path / "model", tmp_path / "r.json"
+    code = main(["train", str(rig["bag"]), "--views", str(rig["views"]), "--out", str(out), "--report", str(report),
+                 "--backbone", f"{LITE0},{LITE2}", "--features", "auto", "--folds", "4", "--repeats", "1",
+                 "--novelty-quantile", "0", "--cache", str(rig["cache"])])
+    assert code == 0
+    r = json.loads(report.read_text())
+    choice = r["features_choice"]
+    from viewsel_ros.training import AUTO_FEATURES
+
+    assert choice["candidates"] == [f"{b}/{k}" for b in (LITE0, LITE2) for k in AUTO_FEATURES]
+    assert choice["combination"] == r["ablation"]["auto"]["choice"] == f"{choice['backbone']}/{choice['features']}"
+    bundle = Bundle.load(out)
+    assert bundle.backbone["name"] == choice["backbone"] and bundle.feature_kind == choice["features"]
+    assert bundle.training["features_choice"]["reason"] == choice["reason"]
+    assert f"features kept: {choice['combination']}" in capsys.readouterr().out
 
 
 def test_the_bundle_records_the_backbone_and_the_verifier_model_runs_it(lite2_bundle, rig, nets):

@@ -273,8 +273,13 @@ def test_names_are_escaped():
                                   "best_view": nasty, "best_view_accuracy": 0.75, "mean_view_accuracy": 0.625,
                                   "majority_rate": 0.5,
                                   "static": {"accuracy": 0.5, "std": 0.0, "chosen": {nasty: 2}}}},
-           "features_compared": {nasty: {script: {"best_view": nasty, "best_view_accuracy": 0.75,
-                                                  "mean_view_accuracy": 0.625, "static_accuracy": 0.5}}},
+           "ablation": {"reference": nasty, "views": [nasty, "v2"], "detector": script, "note": script,
+                        "columns": [{"name": f"{script}/{nasty}", "dim": 4, "per_view": {nasty: 0.75, "v2": 0.5},
+                                     "mean_view": 0.625, "best_view": {"view": nasty, "accuracy": 0.75},
+                                     "static": {"accuracy": 0.5, "std": 0.0}, "active": None,
+                                     "difference": {"static": {"mean": 0.0, "se": 0.0}}}],
+                        "auto": {"accuracy": 0.5, "chosen": {nasty: 2}, "reason": script,
+                                 "difference": {"mean": 0.0, "se": 0.0}}},
            "active": {script: {"accuracy": 0.75, "iov": nasty, "iov_chosen": {nasty: 2},
                                "ocv_counts": {nasty: 4}, "oracle_accuracy": 1.0, "fallback": {"1": 0.75}}},
            "mode": {"chosen": nasty, "reason": script}}
@@ -287,18 +292,38 @@ def test_names_are_escaped():
     assert nasty in "".join(c.text) and script in "".join(c.text)
 
 
-def test_features_compared_table(report, rig_views):
-    assert 'id="features"' not in render_html(report, rig_views)
+def test_ablation_table(report, rig_views):
+    assert 'id="ablation"' not in render_html(report, rig_views)
     rep = copy.deepcopy(report)
-    rep["features_compared"] = {
-        "pooled": {"svm": {"best_view": "view_01", "best_view_accuracy": 0.9, "mean_view_accuracy": 0.6,
-                           "static_accuracy": 0.85}},
-        "spatial": {"svm": {"best_view": "view_02", "best_view_accuracy": 0.8125, "mean_view_accuracy": 0.55,
-                            "static_accuracy": 0.7}}}
+    views = rep["views"]
+
+    def column(name, accs, static, active, diff):
+        best = max(zip(accs, views))
+        return {"name": name, "dim": 1280, "per_view": dict(zip(views, accs)), "mean_view": sum(accs) / len(accs),
+                "best_view": {"view": best[1], "accuracy": best[0]}, "static": {"accuracy": static, "std": 0.02},
+                "active": {"accuracy": active, "std": 0.03}, "difference": diff}
+
+    n = len(views)
+    rep["backbone"] = {"name": "efficientnet_lite0"}
+    rep["features"] = "pooled"
+    rep["ablation"] = {
+        "reference": "efficientnet_lite0/pooled", "views": views, "detector": "svm", "note": "paired, per repeat",
+        "columns": [column("efficientnet_lite0/pooled", [0.9] + [0.6] * (n - 1), 0.85, 0.8,
+                           {k: {"mean": 0.0, "se": 0.0} for k in ("mean_view", "best_view", "static", "active")}),
+                    column("efficientnet_lite2/stage6", [0.5] + [0.8125] * (n - 1), 0.7, 0.75,
+                           {"mean_view": {"mean": 0.1, "se": 0.004}, "best_view": {"mean": -0.0875, "se": 0.01},
+                            "static": {"mean": -0.15, "se": 0.021}, "active": {"mean": -0.05, "se": 0.03}})],
+        "auto": {"accuracy": 0.8, "chosen": {"efficientnet_lite0/pooled": 7, "efficientnet_lite2/stage6": 3},
+                 "difference": {"mean": -0.05, "se": 0.02}, "reason": "kept the first"}}
     page = render_html(rep, rig_views)
-    table = page.split('id="features"')[1].split("</section>")[0]
-    assert "<tr class=cur><td>pooled</td>" in table and "<td>spatial</td><td>svm</td><td>view_02</td>" in table
-    assert all(s in table for s in ("90.0 %", "81.2 %", "55.0 %", "70.0 %"))
+    table = page.split('id="ablation"')[1].split("</section>")[0]
+    assert '<th class="n curc">lite0<br><b>pooled</b>' in table and "lite2<br><b>stage6</b>" in table
+    row = table.split(f"<th>{views[0]}</th>")[1].split("</tr>")[0]
+    assert row == '<td class="n"><b>90.0 %</b></td><td class="n">50.0 %</td>'
+    assert all(s in table for s in ("85.0 %", "70.0 %", "75.0 %", "81.2 %"))
+    assert "<th>Δ static</th><td class=\"n\">ref.</td><td class=\"n\">-15.0 ± 2.1</td>" in table
+    assert "80.0 % (-5.0 ± 2.0 points vs the first column" in table and "efficientnet_lite2/stage6 3" in table
+    assert "kept the first" in table
 
 
 def test_bad_reports_are_named():

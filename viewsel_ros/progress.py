@@ -25,13 +25,21 @@ class ProgressBar:
         self.t0 = time.perf_counter()
         self._last_pct = -1
         self._last_t = 0.0
+        # a step made of several passes (one per view, then one per fold, ...) restarts its count:
+        # the remaining time is estimated from the current pass only
+        self._pass = (0, 0, self.t0)  # (total, last done, start time) of the current pass
+        self._prev = self.t0  # time of the previous call
 
     def __call__(self, done: int, total: int, text: str = "") -> None:
         now = time.perf_counter()
         elapsed = now - self.t0
         if total:
+            p_total, p_done, p_t0 = self._pass
+            if total != p_total or done < p_done:
+                p_t0 = self._prev
+            self._pass = (total, done, p_t0)
             pct = int(100 * done / total)
-            eta = elapsed / max(done, 1) * (total - done)
+            eta = (now - p_t0) / max(done, 1) * (total - done)
             bar = "#" * (pct // 4) + "." * (25 - pct // 4)
             line = f"{self.label} [{bar}] {done}/{total} {elapsed:5.1f}s eta {eta:4.0f}s {text}"
         else:
@@ -47,6 +55,7 @@ class ProgressBar:
             self.stream.flush()
             self._last_t = now
         self._last_pct = pct
+        self._prev = now
 
     def close(self) -> None:
         if self.tty:

@@ -24,6 +24,8 @@ from viewsel_ros.progress import Progress
 
 
 DEFAULT_FEATURES = "pooled"
+#: the candidates of ``--features auto`` (cheapest first: ties go to the earlier), per backbone
+AUTO_FEATURES = ("pooled", "pooled+stage6", "pooled+stage7")
 DETECTORS = ("svm", "forest")
 #: the forest's input: the backbone's feature map
 FOREST_FEATURES = "fmap"
@@ -256,10 +258,34 @@ def _forest_grid(loaded: Loaded, detectors: Sequence[str], params: dict[str, Any
     return {"grid_size": int(loaded.backbone.spec.fmap_size), **(params or {})}
 
 
-def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 0,
+def as_loads(loaded: Loaded | Sequence[Loaded]) -> list[Loaded]:
+    """One data set or one per backbone (the same trials, in the same order) as a list.
+
+    Raises:
+        ConfigError: no data set, a backbone given twice, or data sets of different trials.
+    """
+    loads = [loaded] if isinstance(loaded, Loaded) else list(loaded)
+    if not loads:
+        raise ConfigError("--backbone", "no backbone given", "name one, e.g. --backbone efficientnet_lite0")
+    names = [ld.backbone.spec.name for ld in loads]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError("--backbone", f"{twice[0]!r} is named twice", "name each backbone once")
+    ref = loads[0].dataset
+    for ld in loads[1:]:
+        ds = ld.dataset
+        if (not np.array_equal(ds.trial_ids, ref.trial_ids) or not np.array_equal(ds.labels, ref.labels)
+                or ds.views != ref.views):
+            raise ConfigError("--backbone", f"the data sets of {names[0]} and {ld.backbone.spec.name} hold different "
+                              "trials or views", "load every backbone from the same recordings and options")
+    return loads
+
+
+def evaluate(loaded: Loaded | Sequence[Loaded], *, folds: int = 10, repeats: int = 10, seed: int = 0,
              detectors: Sequence[str] = ("svm",), kinds: Sequence[str] | None = None, active: bool = True,
              max_views: int = DEFAULT_MAX_VIEWS, forest_params: dict[str, Any] | None = None,
              models: dict[str, Any] | None = None, risk: dict[str, Any] | None = None,
+             choose_features: bool = False, ablation_active: bool = True,
              progress: Progress | None = None) -> dict[str, Any]:
     """The cross-validation report (schema ``viewsel.report/1``) of a loaded data set.
 
@@ -269,9 +295,17 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     classifier is always the SVM on the vector features, so ``active.forest`` is the paper's
     SVM-on-CNN IOV with forest OCVs). ``mode`` (which of static / active / active+fallback the
     figures support, with at most ``max_views`` images classified per verification) comes from
-    the first detector. When several vector kinds were loaded, every kind's SVM static figures
-    are also given under ``features_compared``; with the forest, ``heatmaps`` holds out-of-fold
-    heat maps of the example trials (for the HTML report).
+    the first detector. With the forest, ``heatmaps`` holds out-of-fold heat maps of the example
+    trials (for the HTML report).
+
+    **Combinations.** ``loaded`` may be one data set per backbone (the same trials); with several
+    backbones or several vector kinds, every backbone × kind (a *combination*) gets the SVM's
+    static figures — and, with ``active`` and ``ablation_active``, its nested active figure — on
+    the same splits, under ``ablation`` (:func:`viewsel_ros.evaluate.ablation.ablation_table`:
+    the paper's Tables I-III with paired differences, and ``auto``, the choice among them nested in
+    each outer fold). The rest of the report is about the *primary* combination: the first, or with
+    ``choose_features`` the ``auto`` choice on all trials (``report["features"]``,
+    ``report["backbone"]`` and ``report["features_choice"]`` say which and why).
 
     With the active pass, ``risk`` holds per detector the risk–coverage figures of the success
     threshold on the outer held-out folds (:func:`viewsel_ros.evaluate.active.evaluate_active`'s
@@ -285,14 +319,15 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
         risk: the user's level ``{"max_miss_rate": α or None, "delta": δ, "max_error": E or None}``
             (added to the report's miss rates; None: the report's standard ones only).
     """
+    from viewsel_ros.evaluate.ablation import ablation_table, combination_name
     from viewsel_ros.evaluate.active import evaluate_active
     from viewsel_ros.evaluate.cv import make_splits
     from viewsel_ros.evaluate.report import build_report
     from viewsel_ros.evaluate.static import evaluate_static
 
-    ds = loaded.dataset
+    loads = as_loads(loaded)
+    ds = loads[0].dataset
     detectors = detector_names(list(detectors))
-    forest_params = _forest_grid(loaded, detectors, forest_params)
     vector = [k for k in (kinds or ds.features) if k != FOREST_FEATURES]
     if not vector and ("svm" in detectors or (active and len(ds.views) >= 2)):
         raise ConfigError("--features", "no vector feature kind (pooled or pyramid) was loaded",
@@ -300,36 +335,53 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
     ds.require_trainable()
     splits = make_splits(ds.labels, folds=folds, repeats=repeats, seed=seed)
     t0 = time.perf_counter()
+    combos = {combination_name(ld.backbone.spec.name, k): (ld, k) for ld in loads for k in (vector or [FOREST_FEATURES])}
+    if choose_features and len(combos) < 2:
+        choose_features = False  # one candidate: nothing to choose
 
-    def X_of(det: str, kind: str) -> np.ndarray:
-        return ds.X(FOREST_FEATURES) if det == "forest" else ds.X(kind)
-
-    def static_of(det: str, kind: str) -> dict[str, Any]:
-        return evaluate_static(X_of(det, kind), ds.labels, list(ds.views), splits, detector=det, seed=seed,
-                               params=forest_params if det == "forest" else None, progress=progress,
+    def static_of(ld: Loaded, det: str, kind: str, params: dict[str, Any] | None) -> dict[str, Any]:
+        X = ld.dataset.X(FOREST_FEATURES if det == "forest" else kind)
+        return evaluate_static(X, ds.labels, list(ds.views), splits, detector=det, seed=seed,
+                               params=params if det == "forest" else None, progress=progress,
+                               return_predictions=det == "svm",
                                heat_trials=range(EXAMPLES_PER_VIEW) if det == "forest" else ())
 
-    per_kind: dict[str, dict[str, Any]] = {}
-    first = vector[0] if vector else FOREST_FEATURES
-    per_kind[first] = {d: static_of(d, first) for d in detectors}
-    for kind in vector[1:]:
-        per_kind[kind] = {d: static_of(d, kind) for d in detectors if d != "forest"}
+    svm_static: dict[str, dict[str, Any]] = {}
+    if len(combos) > 1:
+        svm_static = {c: static_of(ld, "svm", k, None) for c, (ld, k) in combos.items()}
+    primary = (ablation_table(svm_static, list(ds.views), splits)["auto"]["choice"] if choose_features
+               else next(iter(combos)))
+    pl, kind = combos[primary]
+    forest_params = _forest_grid(pl, detectors, forest_params)
+    per_det = {d: (svm_static[primary] if d == "svm" and primary in svm_static else static_of(pl, d, kind, forest_params))
+               for d in detectors}
     t_static = time.perf_counter() - t0
+
+    def active_of(ld: Loaded, d: str, k: str, st: dict[str, Any], main: bool) -> dict[str, Any]:
+        X = ld.dataset.X(FOREST_FEATURES if d == "forest" else k)
+        return evaluate_active(
+            X, ds.labels, list(ds.views), splits, detector=d, X_iov=ld.dataset.X(k) if d == "forest" else None,
+            params=forest_params if d == "forest" else None, static_result=st,
+            forest_outputs=st.get("_outputs"), generic_views=ld.config.generic_views, seed=seed,
+            mode_max_budget=max_views, progress=progress, return_model=main and models is not None,
+            success_class=ld.config.success_class if main else None, risk=risk if main else None)
+
     active_results: dict[str, Any] = {}
     if active and len(ds.views) >= 2:
         for d in detectors:
-            st = per_kind[first][d]
-            active_results[d] = evaluate_active(
-                X_of(d, first), ds.labels, list(ds.views), splits, detector=d,
-                X_iov=ds.X(first) if d == "forest" else None,
-                params=forest_params if d == "forest" else None, static_result=st,
-                forest_outputs=st.get("_outputs"), generic_views=loaded.config.generic_views, seed=seed,
-                mode_max_budget=max_views, progress=progress, return_model=models is not None,
-                success_class=loaded.config.success_class, risk=risk)
+            active_results[d] = active_of(pl, d, kind, per_det[d], True)
             if models is not None:
                 models.setdefault("active", {})[d] = active_results[d]["_model"]
+    ablation = None
+    if svm_static:
+        act = None
+        if active_results and ablation_active:
+            act = {c: (active_results["svm"] if c == primary and "svm" in active_results
+                       else active_of(ld, "svm", k, svm_static[c], False)) for c, (ld, k) in combos.items()}
+        ablation = ablation_table(svm_static, list(ds.views), splits, active=act,
+                                  dims={c: int(ld.dataset.X(k).shape[2]) for c, (ld, k) in combos.items()})
     risk_entries = {d: r.pop("risk") for d, r in active_results.items() if "risk" in r}
-    report = build_report(per_kind[first], trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
+    report = build_report(per_det, trials=ds.n_trials, classes=list(ds.classes), views=list(ds.views),
                           protocol={"folds": folds, "repeats": repeats, "seed": seed},
                           active=active_results or None)
     det0 = detectors[0]
@@ -341,25 +393,26 @@ def evaluate(loaded: Loaded, *, folds: int = 10, repeats: int = 10, seed: int = 
                           "reason": "active selection not evaluated" if len(ds.views) >= 2 else "one view only"}
     if risk_entries:
         report["risk"] = risk_entries
-    report["features"] = first
-    report["detector_features"] = {d: (FOREST_FEATURES if d == "forest" else first) for d in detectors}
+    report["features"] = kind
+    report["detector_features"] = {d: (FOREST_FEATURES if d == "forest" else kind) for d in detectors}
     report["class_counts"] = ds.class_counts()
-    report["generic_views"] = loaded.config.generic_views
-    report["dropped_trials"] = [{"trial": t, "reason": r} for t, r in loaded.dropped]
-    report["fingerprint"] = ds.fingerprint
-    report["backbone"] = {"name": loaded.backbone.spec.name, "sha256": loaded.backbone.sha256}
-    if loaded.alignment:
-        report["alignment"] = loaded.alignment
-    if len(vector) > 1:
-        report["features_compared"] = {
-            k: {d: {"best_view": r["best_view"], "best_view_accuracy": r["best_view_accuracy"],
-                    "mean_view_accuracy": r["mean_view_accuracy"], "static_accuracy": r["static"]["accuracy"]}
-                for d, r in per_kind[k].items()} for k in vector}
+    report["generic_views"] = pl.config.generic_views
+    report["dropped_trials"] = [{"trial": t, "reason": r} for t, r in pl.dropped]
+    report["fingerprint"] = pl.dataset.fingerprint
+    report["backbone"] = {"name": pl.backbone.spec.name, "sha256": pl.backbone.sha256}
+    if pl.alignment:
+        report["alignment"] = pl.alignment
+    if ablation is not None:
+        report["ablation"] = ablation
+        if choose_features:
+            report["features_choice"] = {"combination": primary, "backbone": pl.backbone.spec.name, "features": kind,
+                                         "reason": ablation["auto"]["reason"],
+                                         "candidates": list(combos)}
     if "forest" in detectors:
-        entry = _heatmap_entry(loaded, per_kind[first]["forest"], report["detectors"]["forest"]["ranking"])
+        entry = _heatmap_entry(pl, per_det["forest"], report["detectors"]["forest"]["ranking"])
         if entry:
             report["heatmaps"] = entry
-    report["timing"] = {"load_s": round(loaded.seconds, 3), "static_cv_s": round(t_static, 3),
+    report["timing"] = {"load_s": round(sum(ld.seconds for ld in loads), 3), "static_cv_s": round(t_static, 3),
                         "cv_s": round(time.perf_counter() - t0, 3)}
     report["note"] = (f"accuracies are means over {repeats} repeats of the same (paired) stratified "
                       f"{folds}-fold splits; with a few dozen trials one repeat swings by about ±5 points")
@@ -396,7 +449,8 @@ def choose_detector(report: dict[str, Any]) -> str:
     return best
 
 
-def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10, seed: int = 0,
+def train(loaded: Loaded | Sequence[Loaded], out: str | Path, *, kinds: Sequence[str] | None = None,
+          folds: int = 10, repeats: int = 10, seed: int = 0,
           detector: str = "svm", force: bool = False, active: bool = True, max_views: int = DEFAULT_MAX_VIEWS,
           forest_params: dict[str, Any] | None = None, risk: dict[str, Any] | None = None,
           novelty_quantile: float | None = None, novelty_turns: int = 0,
@@ -409,6 +463,11 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     data set holds the features it reads (``LoadOptions(novelty=True)``, or the forest's map); the
     report's ``novelty`` says what was fitted (or why not). ``novelty_turns`` > 0 adds the
     synthetic camera-turn component (:func:`fit_novelty` ``turns``; ``viewsel train --novelty-turns``).
+
+    ``loaded`` may be one data set per backbone (the same trials) and ``kinds`` several vector
+    kinds (default: the data set's): with more than one backbone × kind, the one kept is chosen by
+    :func:`evaluate`'s ``choose_features`` (the nested ``auto`` choice of the ablation, its reason in
+    the report's ``features_choice`` and the manifest's ``training.features_choice``).
 
     ``detector`` may name several (``"all"``, ``"svm,forest"``): all are evaluated on the same
     paired splits and the bundle keeps the one whose chosen mode has the highest nested accuracy
@@ -429,16 +488,20 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
     from viewsel_ros.evaluate.deciders import forest_settings
 
     names = detector_names(detector)
+    loads = as_loads(loaded)
+    wanted = _check_train_risk(risk, active, loads[0])
+    vector = [k for k in (kinds or loads[0].dataset.features)
+              if k != FOREST_FEATURES and k not in loads[0].extra_kinds]
+    models: dict[str, Any] = {}
+    report = evaluate(loads, folds=folds, repeats=repeats, seed=seed, detectors=names, kinds=vector or None,
+                      active=active, max_views=max_views, forest_params=forest_params, models=models,
+                      risk=wanted or ({"delta": risk.get("delta")} if risk else None), choose_features=True,
+                      ablation_active=False, progress=progress)
+    loaded = next(ld for ld in loads if ld.backbone.spec.name == report["backbone"]["name"])
+    kind = report["features"] if vector else FOREST_FEATURES
     forest_params = _forest_grid(loaded, names, forest_params)
-    wanted = _check_train_risk(risk, active, loaded)
     novelty_arrays, novelty_entry = fit_novelty(loaded, novelty_quantile, seed=seed, turns=novelty_turns,
                                                 progress=progress)
-    vector = [k for k in loaded.dataset.features if k != FOREST_FEATURES and k not in loaded.extra_kinds]
-    kind = vector[0] if vector else FOREST_FEATURES
-    models: dict[str, Any] = {}
-    report = evaluate(loaded, folds=folds, repeats=repeats, seed=seed, detectors=names, kinds=vector or None,
-                      active=active, max_views=max_views, forest_params=forest_params, models=models,
-                      risk=wanted or ({"delta": risk.get("delta")} if risk else None), progress=progress)
     detector = choose_detector(report)
     ds = loaded.dataset
     det_report = report["detectors"][detector]
@@ -502,6 +565,7 @@ def train(loaded: Loaded, out: str | Path, *, folds: int = 10, repeats: int = 10
                   "protocol": report["protocol"], "dropped_trials": report["dropped_trials"],
                   "active": _active_summary(report.get("active", {}).get(detector)), "mode": report["mode"],
                   "image_sizes": trained_image_sizes(loaded),
+                  **({"features_choice": report["features_choice"]} if "features_choice" in report else {}),
                   **({"calibration": _calibration_summary(report["calibration"][detector])}
                      if detector in report.get("calibration", {}) else {}),
                   **({"alignment": loaded.alignment} if loaded.alignment else {})},
@@ -856,7 +920,8 @@ def _active_summary(act: dict[str, Any] | None) -> dict[str, Any] | None:
     if not act:
         return None
     keys = ("accuracy", "std", "iov", "iov_chosen", "ocv_counts", "oracle_accuracy", "static_accuracy",
-            "fallback", "mean_views_used", "generic_view_accuracy")
+            "fallback", "mean_views_used", "generic_view_accuracy", "stay_bonus", "stay_bonus_median",
+            "static_ocv_rate")
     return {k: act[k] for k in keys if k in act}
 
 

@@ -17,6 +17,7 @@ from viewsel_ros.errors import ConfigError, ViewselError
 from viewsel_ros.cli.summary import summarize_report
 from viewsel_ros.fsutil import write_json
 from viewsel_ros.progress import ProgressBar
+from viewsel_ros.training import AUTO_FEATURES
 
 log = logging.getLogger("viewsel_ros")
 
@@ -28,7 +29,9 @@ def _add_data_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strict", action="store_true", help="a trial with a missing view or label is an error")
     p.add_argument("--backbone", default=None, metavar="NAME",
                    help="CNN backbone: efficientnet_lite0 (default; 224 px) or efficientnet_lite2 (260 px, about "
-                        "2.1x the CPU time per image); the bundle records it and the verifier runs it")
+                        "2.1x the CPU time per image), or a comma list of both: every backbone x --features kind is "
+                        "scored on the same splits (the report's ablation table; train keeps the nested choice); "
+                        "the bundle records the one kept and the verifier runs it")
     p.add_argument("--cache", metavar="DIR", default=None,
                    help="feature cache directory (default $VIEWSEL_CACHE or ~/.cache/viewsel_ros/features)")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the feature cache")
@@ -78,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
     p.add_argument("--features", default="pooled",
                    help="feature kind: pooled, pyramid, a mid-level stage (stage1 .. stage7) or vector kinds joined "
-                        "with + (e.g. pooled+stage6) (default pooled)")
+                        "with + (e.g. pooled+stage6); a comma list of kinds, or auto (" + ", ".join(AUTO_FEATURES)
+                        + "), to choose among them (and the --backbone list) by nested CV (default pooled)")
     p.add_argument("--detector", default="svm",
                    help="per-view detector: svm (linear SVM on pooled CNN features), forest (discriminative "
                         "random forest on the CNN's feature map; heat maps), or all (both evaluated on the same "
@@ -98,8 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_data_args(p)
     p.add_argument("--report", required=True, metavar="FILE.json", help="where to write the JSON report")
     p.add_argument("--features", default="pooled",
-                   help="pooled, pyramid, a stage (stage1 .. stage7), a + join (pooled+stage6), or a comma list "
-                        "of kinds to compare on the same splits (default pooled)")
+                   help="pooled, pyramid, a stage (stage1 .. stage7), a + join (pooled+stage6), a comma list "
+                        "of kinds to compare on the same splits (with a --backbone list: every backbone x kind; the "
+                        "report's ablation table), or auto (" + ", ".join(AUTO_FEATURES) + ") (default pooled)")
     p.add_argument("--detector", default="svm",
                    help="svm, forest, all, or a comma list, scored on the same splits (default svm)")
     p.add_argument("--html", metavar="FILE.html", help="also write a self-contained HTML page of the report")
@@ -150,42 +155,67 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _kinds(text: str, backbone: str | None) -> list[str]:
-    """``--features`` as a list of kinds, checked against the ``--backbone`` (before any work)."""
+def _backbones(text: str | None) -> list[str]:
+    """``--backbone`` as a list of backbone names (None: the default), checked before any work."""
     from viewsel_ros.vision.backbone import DEFAULT_BACKBONE, get_spec
+
+    names = [b.strip() for b in (text or DEFAULT_BACKBONE).split(",") if b.strip()]
+    if not names:
+        raise ConfigError("--backbone", f"no backbone name in {text!r}", "use e.g. --backbone efficientnet_lite0")
+    for b in names:
+        get_spec(b, where="--backbone")
+    twice = sorted({b for b in names if names.count(b) > 1})
+    if twice:
+        raise ConfigError("--backbone", f"{twice[0]!r} is named twice", "name each backbone once")
+    return names
+
+
+def _kinds(text: str, backbones: Sequence[str]) -> list[str]:
+    """``--features`` as a list of kinds (``auto``: :data:`AUTO_FEATURES`), checked against every
+    backbone (before any work)."""
+    from viewsel_ros.vision.backbone import get_spec
     from viewsel_ros.vision.features import backbone_kinds, kind_parts
 
-    spec = get_spec(DEFAULT_BACKBONE if backbone is None else backbone, where="--backbone")
+    specs = [get_spec(b, where="--backbone") for b in backbones]
     kinds = [k.strip() for k in text.split(",") if k.strip()]
+    kinds = list(dict.fromkeys(a for k in kinds for a in (AUTO_FEATURES if k == "auto" else (k,))))
     if not kinds:
-        raise ConfigError("--features", f"no feature kind in {text!r}", f"use {', '.join(backbone_kinds(spec))}")
-    for k in kinds:
-        kind_parts(k, spec, "--features")
+        raise ConfigError("--features", f"no feature kind in {text!r}",
+                          f"use {', '.join(backbone_kinds(specs[0]))} or auto")
+    for spec in specs:
+        for k in kinds:
+            kind_parts(k, spec, "--features")
     return kinds
 
 
-def _load(args: argparse.Namespace, kinds: list[str], novelty: bool = False):
+def _load(args: argparse.Namespace, kinds: list[str], novelty: bool = False) -> list:
+    """One loaded data set per ``--backbone`` (the same trials), with progress and a line each."""
     from viewsel_ros.training import LoadOptions, default_cache_dir, load_dataset
 
     from viewsel_ros.vision.backbone import parse_providers
 
     parse_providers(args.providers, where="--providers")  # before any reading: one line naming what is available
     cache = None if args.no_cache else Path(args.cache) if args.cache else default_cache_dir()
-    bar = ProgressBar("features")
-    try:
-        loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
-                                          backbone=args.backbone, kinds=kinds, cache_dir=cache,
-                                          threads=args.threads, align=args.align, align_trials=args.align_trials,
-                                          novelty=novelty, providers=args.providers),
-                              progress=bar)
-    finally:
-        bar.close()
-    _print_reader_problems(loaded.warnings, loaded.dropped)
-    ds = loaded.dataset
-    print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
-          f"({loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images through the CNN, "
-          f"{ds.decoded_images} decoded)", file=sys.stderr)
-    return loaded
+    loads = []
+    backbones = _backbones(args.backbone)
+    for backbone in backbones:
+        bar = ProgressBar("features" if len(backbones) == 1 else f"features {backbone}")
+        try:
+            loaded = load_dataset(LoadOptions(bags=args.bags, views=args.views, labels=args.labels, strict=args.strict,
+                                              backbone=backbone, kinds=kinds, cache_dir=cache,
+                                              threads=args.threads, align=args.align, align_trials=args.align_trials,
+                                              novelty=novelty, providers=args.providers),
+                                  progress=bar)
+        finally:
+            bar.close()
+        if not loads:
+            _print_reader_problems(loaded.warnings, loaded.dropped)
+        ds = loaded.dataset
+        print(f"{ds.n_trials} trials × {len(ds.views)} views, classes {ds.class_counts()} "
+              f"({loaded.backbone.spec.name}: {loaded.seconds:.1f} s, {loaded.extractor.forward_images_} images "
+              f"through the CNN, {ds.decoded_images} decoded)", file=sys.stderr)
+        loads.append(loaded)
+    return loads
 
 
 def _print_reader_problems(warnings: list[str], dropped: list[tuple[str, str]]) -> None:
@@ -250,17 +280,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from viewsel_ros.training import detector_names, evaluate, kinds_for
 
     detectors = detector_names(args.detector)
-    kinds = _kinds(args.features, args.backbone)
+    kinds = _kinds(args.features, _backbones(args.backbone))
     risk = _risk(args)
     if args.bundle:  # the bundle is checked before any feature work
         from viewsel_ros.bundle import Bundle
 
         Bundle.load(args.bundle)
-    loaded = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.bundle))
+    loads = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.bundle))
+    loaded = loads[0]
     _alignment_lines(loaded)
     bar = ProgressBar("cross-validation")
     try:
-        report = evaluate(loaded, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
+        report = evaluate(loads, folds=args.folds, repeats=args.repeats, seed=args.seed, detectors=detectors,
                           kinds=kinds, active=not args.static_only, max_views=args.max_views,
                           forest_params=_forest_params(args), risk=risk, progress=bar)
     finally:
@@ -285,10 +316,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from viewsel_ros.training import detector_names, kinds_for, train
 
-    kinds = _kinds(args.features, args.backbone)
-    if len(kinds) != 1:
-        raise ConfigError("--features", "train takes one feature kind",
-                          "pass one kind, e.g. --features pooled or --features pooled+stage6")
+    kinds = _kinds(args.features, _backbones(args.backbone))
     detectors = detector_names(args.detector)
     risk = _risk(args)
     if risk["max_miss_rate"] and args.static_only:
@@ -301,11 +329,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         from viewsel_ros.runtime.novelty import check_quantile
 
         check_quantile(args.novelty_quantile, "--novelty-quantile")
-    loaded = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.novelty_quantile))
-    _alignment_lines(loaded)
+    loads = _load(args, list(kinds_for(detectors, kinds)), novelty=bool(args.novelty_quantile))
+    _alignment_lines(loads[0])
     bar = ProgressBar("cross-validation")
     try:
-        path, report = train(loaded, args.out, folds=args.folds, repeats=args.repeats, seed=args.seed,
+        path, report = train(loads, args.out, kinds=kinds, folds=args.folds, repeats=args.repeats, seed=args.seed,
                              detector=",".join(detectors), force=args.force, active=not args.static_only,
                              max_views=args.max_views, forest_params=_forest_params(args),
                              risk=risk, novelty_quantile=args.novelty_quantile,

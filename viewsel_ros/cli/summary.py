@@ -33,8 +33,23 @@ def summarize_report(report: dict) -> str:
         lines.append(f"mode chosen: {mode['chosen']} (budget {mode['budget']}): {mode['reason']}")
         if mode.get("detector_reason"):
             lines.append(f"detector kept: {mode['detector_reason']}")
-    for kind, per_det in report.get("features_compared", {}).items():
-        for det, f in per_det.items():
-            lines.append(f"  features {kind:<8} {det}: best view {f['best_view']} {100 * f['best_view_accuracy']:.1f} %, "
-                         f"static (nested) {100 * f['static_accuracy']:.1f} %, mean view {100 * f['mean_view_accuracy']:.1f} %")
+    ab = report.get("ablation")
+    if ab:
+        lines.append(f"[ablation: SVM, every backbone/features on the same paired splits; ± = paired SE vs "
+                     f"{ab['reference']}]")
+        width = max(len(c["name"]) for c in ab["columns"])
+        for c in ab["columns"]:
+            d = c["difference"]
+            act = (f", active {100 * c['active']['accuracy']:.1f} %" if c.get("active") else "")
+            vs = "" if c["name"] == ab["reference"] else (
+                f"   ({100 * d['static']['mean']:+.1f} ± {100 * d['static']['se']:.1f} static, "
+                f"{100 * d['mean_view']['mean']:+.1f} ± {100 * d['mean_view']['se']:.1f} mean view)")
+            lines.append(f"  {c['name']:<{width}}  mean view {100 * c['mean_view']:.1f} %, best view "
+                         f"{c['best_view']['view']} {100 * c['best_view']['accuracy']:.1f} %, static (nested) "
+                         f"{100 * c['static']['accuracy']:.1f} %{act}{vs}")
+        a = ab["auto"]
+        lines.append(f"  chosen inside each outer fold (nested): {100 * a['accuracy']:.1f} % static; {a['reason']}")
+    choice = report.get("features_choice")
+    if choice:
+        lines.append(f"features kept: {choice['combination']} ({choice['reason']})")
     return "\n".join(lines)

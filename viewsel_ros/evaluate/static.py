@@ -72,7 +72,10 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         progress: ``progress(done, total, text)`` after each view.
         n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
         return_predictions: also return the :class:`ViewPredictions` under ``"_predictions"``
-            (not JSON-serialisable).
+            and, under ``"_inner"``, ``{"accuracy", "std"}`` (F, n): the figures each outer fold's
+            view was chosen from (the inner CV's; the forest's out-of-bag accuracy, std 0), so a
+            choice among several feature kinds can be nested the same way
+            (:mod:`viewsel_ros.evaluate.ablation`). Not JSON-serialisable.
 
     Returns:
         A JSON-ready dict: ``per_view`` {view: {accuracy, std}}, ``ranking``, ``best_view``,
@@ -131,10 +134,11 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
     # Nested static selection: choose on the inner CV (forest: the out-of-bag accuracy) of each
     # outer training part.
     chosen = np.empty(F, dtype=np.intp)
+    inner_acc, inner_sd = np.zeros((F, n)), np.zeros((F, n))  # what each outer fold chose from
     for f, (tr, _) in enumerate(outer):
         if forest:
-            oob_acc = [float(np.mean(np.argmax(extras[v]["oob"][f], axis=1) == y_idx[tr])) for v in range(n)]
-            chosen[f] = choose_view(oob_acc)
+            inner_acc[f] = [float(np.mean(np.argmax(extras[v]["oob"][f], axis=1) == y_idx[tr])) for v in range(n)]
+            chosen[f] = choose_view(inner_acc[f])
             continue
         a, b = inner_pos[f]
         inner_correct = np.zeros((inner_repeats, n))
@@ -142,8 +146,8 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
             r_in = q // inner_ks[f]
             for v in range(n):
                 inner_correct[r_in, v] += np.count_nonzero(preds[v][a + q] == y_idx[te])
-        i_acc, i_std = mean_std(inner_correct, tr.size)
-        chosen[f] = choose_view(i_acc, i_std)
+        inner_acc[f], inner_sd[f] = mean_std(inner_correct, tr.size)
+        chosen[f] = choose_view(inner_acc[f], inner_sd[f])
     R = vp.pred.shape[0]
     static_pred = np.empty((R, labels.size), dtype=np.int16)
     for f, (_, te) in enumerate(outer):
@@ -184,4 +188,5 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         result["_outputs"] = (preds, decs, extras)
     if return_predictions:
         result["_predictions"] = vp
+        result["_inner"] = {"accuracy": inner_acc, "std": inner_sd}
     return result

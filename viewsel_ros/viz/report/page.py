@@ -22,7 +22,7 @@ from viewsel_ros.viz.report.sections import (
     choices_section,
     compare_section,
     examples_section,
-    features_section,
+    ablation_section,
     heatmaps_section,
     per_view_section,
 )
@@ -186,7 +186,7 @@ def render_html(report: Mapping, views: ViewsConfig | None, examples: Mapping[st
 
     Args:
         report: a ``viewsel.report/1`` dict (as ``viewsel evaluate`` writes it), optionally with
-            ``active``, ``mode``, ``features_compared`` and ``heatmaps`` sections. ``heatmaps`` (the
+            ``active``, ``mode``, ``ablation`` and ``heatmaps`` sections. ``heatmaps`` (the
             forest's maps of the example trials: ``{"detector", "grid_size", "vmax", "note", "views":
             {view: [{"trial", "label", "predicted", "confidence", "cells", "box", "image_size"}]}}``, one
             entry per ``examples[view]`` image in the same order) becomes the gallery "Where the forest
@@ -227,7 +227,7 @@ def render_html(report: Mapping, views: ViewsConfig | None, examples: Mapping[st
         poses_section(dets, names, views, generic),
         examples_section(examples, dets, generic),
         heatmaps_section(report, examples, dets),
-        features_section(report),
+        ablation_section(report),
         '<section id="glossary"><h2>Words used on this page</h2><dl class="gloss">'
         + "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in _GLOSSARY) + "</dl></section>",
         _footer(report, views),

@@ -1,5 +1,5 @@
 """The page's sections below the headline: per-view accuracy, the method comparison, the views picked,
-the example images, the heat-map gallery ("Where the forest looks") and the feature comparison."""
+the example images, the heat-map gallery ("Where the forest looks") and the ablation (backbone × layer)."""
 
 from __future__ import annotations
 
@@ -430,28 +430,76 @@ def heatmaps_section(report: Mapping[str, Any], examples: Mapping[str, Sequence[
     return "".join(out)
 
 
-def features_section(report: Mapping[str, Any]) -> str:
-    fc = report.get("features_compared")
-    if not isinstance(fc, Mapping) or not fc:
+def _pm(d: Any) -> str:
+    """A paired difference ``{"mean", "se"}`` as ``"+1.2 ± 0.8"`` (points), an en dash if absent."""
+    if not isinstance(d, Mapping) or num(d.get("mean")) is None:
+        return "–"
+    se = num(d.get("se"))
+    return f"{100 * num(d['mean']):+.1f}" + (f" ± {100 * se:.1f}" if se is not None else "")
+
+
+def ablation_section(report: Mapping[str, Any]) -> str:
+    """The paper's Tables I-III: rows the views, columns backbone × features, the summary rows and
+    the paired differences to the first column; then the nested choice among the columns."""
+    ab = report.get("ablation")
+    if not isinstance(ab, Mapping) or not isinstance(ab.get("columns"), Sequence) or not ab["columns"]:
         return ""
-    cur = report.get("features")
+    cols = [c for c in ab["columns"] if isinstance(c, Mapping) and isinstance(c.get("per_view"), Mapping)]
+    if not cols:
+        return ""
+    views = [str(v) for v in ab.get("views") or cols[0]["per_view"]]
+    bb = report.get("backbone", {}).get("name") if isinstance(report.get("backbone"), Mapping) else None
+    cur = f"{bb}/{report.get('features')}" if bb else None
+    ref = ab.get("reference", cols[0].get("name"))
+
+    def head(c: Mapping[str, Any]) -> str:
+        name = str(c.get("name", "?"))
+        backbone, _, kind = name.partition("/")
+        dim = f"<br><small>{esc(c['dim'])}-d</small>" if c.get("dim") else ""
+        return (f'<th class="n{" curc" if name == cur else ""}">{esc(backbone.replace("efficientnet_", ""))}<br>'
+                f'<b>{esc(kind or name)}</b>{dim}</th>')
+
     rows = []
-    for kind, per_det in fc.items():
-        if not isinstance(per_det, Mapping):
-            continue
-        for det, r in per_det.items():
-            if not isinstance(r, Mapping):
-                continue
-            rows.append(f'<tr{" class=cur" if kind == cur else ""}><td>{esc(kind)}</td><td>{esc(det)}</td>'
-                        f'<td>{esc(r.get("best_view", "–"))}</td>'
-                        f'<td class="n">{esc(pct(r.get("best_view_accuracy")))}</td>'
-                        f'<td class="n">{esc(pct(r.get("mean_view_accuracy")))}</td>'
-                        f'<td class="n">{esc(pct(r.get("static_accuracy")))}</td></tr>')
-    if not rows:
-        return ""
-    cur_t = f" The highlighted row, <code>{esc(cur)}</code>, is the kind used for the rest of this page." if cur else ""
-    return ('<section id="features"><h2>Image features compared</h2>'
-            f'<p>The same evaluation with each kind of CNN feature, on the same splits.{cur_t}</p>'
-            '<div class="scroll"><table><tr><th>features</th><th>detector</th><th>best view</th>'
-            '<th class="n">its accuracy</th><th class="n">mean over views</th><th class="n">static, nested</th></tr>'
-            + "".join(rows) + "</table></div></section>")
+    for v in views:
+        vals = [num(c["per_view"].get(v)) for c in cols]
+        best = max((x for x in vals if x is not None), default=None)
+        cells = "".join(f'<td class="n">{"<b>" if x is not None and x == best else ""}{esc(pct(x))}'
+                        f'{"</b>" if x is not None and x == best else ""}</td>' for x in vals)
+        rows.append(f"<tr><th>{esc(v)}</th>{cells}</tr>")
+
+    def row(label: str, cells: list[str], cls: str = "sum") -> str:
+        return f'<tr class="{cls}"><th>{label}</th>' + "".join(f'<td class="n">{c}</td>' for c in cells) + "</tr>"
+
+    def get(c: Mapping[str, Any], key: str) -> Any:
+        v = c.get(key)
+        return v.get("accuracy") if isinstance(v, Mapping) else v
+
+    rows.append(row("mean view", [esc(pct(get(c, "mean_view"))) for c in cols]))
+    rows.append(row("best view", [f'{esc(pct(get(c, "best_view")))}<br><small>{esc((c.get("best_view") or {}).get("view", ""))}</small>'
+                                  for c in cols]))
+    rows.append(row("static, nested", [esc(pct(get(c, "static"))) for c in cols]))
+    if any(c.get("active") for c in cols):
+        rows.append(row("active, nested", [esc(pct(get(c, "active"))) for c in cols]))
+    keys = [("mean_view", "Δ mean view"), ("best_view", "Δ best view"), ("static", "Δ static"), ("active", "Δ active")]
+    for key, label in keys:
+        if any(isinstance(c.get("difference"), Mapping) and key in c["difference"] for c in cols):
+            rows.append(row(esc(label), [esc(_pm((c.get("difference") or {}).get(key))) if c.get("name") != ref
+                                         else "ref." for c in cols], "diff"))
+    auto = ab.get("auto") if isinstance(ab.get("auto"), Mapping) else {}
+    auto_t = ""
+    if auto:
+        chosen = auto.get("chosen") if isinstance(auto.get("chosen"), Mapping) else {}
+        picks = ", ".join(f"{esc(k)} {esc(n)}" for k, n in chosen.items())
+        auto_t = (f'<p><b>Chosen inside each training fold</b> (static selection over every column and view, nested: '
+                  f'the honest figure for choosing the features too): {esc(pct(auto.get("accuracy")))} '
+                  f'({esc(_pm(auto.get("difference")))} points vs the first column\'s static); outer folds per column: '
+                  f'{picks}. On all trials: {esc(auto.get("reason", ""))}.</p>')
+    cur_t = (f" The highlighted column, <code>{esc(cur)}</code>, is the one the rest of this page is about."
+             if cur and any(c.get("name") == cur for c in cols) else "")
+    return ('<section id="ablation"><h2>Which network and layer: the ablation</h2>'
+            f'<p>Every backbone × feature kind with the same detector ({esc(ab.get("detector", "svm"))}) on the same '
+            f'splits, as in the paper\'s Tables I–III: per-view accuracy (the best of each row in bold), then the mean '
+            f'over views, the best view, nested static and nested active selection, and each column\'s paired '
+            f'difference to the first (points; {esc(ab.get("note", ""))}).{cur_t}</p>'
+            f'<div class="scroll"><table class="ablation"><tr><th>view</th>{"".join(head(c) for c in cols)}</tr>'
+            + "".join(rows) + f"</table></div>{auto_t}</section>")
