@@ -458,8 +458,8 @@ def test_iov_features_may_come_from_another_feature_set() -> None:
     Xi[:, 0, :4] += 2.5 * (2 * side[:, None] - 1)
     sel, info = fit_active(X, y, X_iov=Xi, folds=5, seed=0)
     assert sel.n_features_in_ == 16 and sel.mean_.shape == (16,)
-    same, _ = fit_active(X, y, folds=5, seed=0)
-    np.testing.assert_array_equal(info["correct"], fit_active(X, y, folds=5, seed=0)[1]["correct"])  # labels: X_det's
+    same, same_info = fit_active(X, y, folds=5, seed=0)
+    np.testing.assert_array_equal(info["correct"], same_info["correct"])  # labels: X_det's
     assert same.n_features_in_ == 40
     sp = make_splits(y, 5, 2, 0)
     base = evaluate_active(X, y, V5, sp, seed=0)

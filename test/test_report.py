@@ -312,7 +312,7 @@ def test_ablation_table(report, rig_views):
                            {k: {"mean": 0.0, "se": 0.0} for k in ("mean_view", "best_view", "static", "active")}),
                     column("efficientnet_lite2/stage6", [0.5] + [0.8125] * (n - 1), 0.7, 0.75,
                            {"mean_view": {"mean": 0.1, "se": 0.004}, "best_view": {"mean": -0.0875, "se": 0.01},
-                            "static": {"mean": -0.15, "se": 0.021}, "active": {"mean": -0.05, "se": 0.03}})],
+                            "static": {"mean": -0.15, "se": 0.021}, "active": {"mean": -0.0004, "se": 0.03}})],
         "auto": {"accuracy": 0.8, "chosen": {"efficientnet_lite0/pooled": 7, "efficientnet_lite2/stage6": 3},
                  "difference": {"mean": -0.05, "se": 0.02}, "reason": "kept the first"}}
     page = render_html(rep, rig_views)
@@ -322,6 +322,7 @@ def test_ablation_table(report, rig_views):
     assert row == '<td class="n"><b>90.0 %</b></td><td class="n">50.0 %</td>'
     assert all(s in table for s in ("85.0 %", "70.0 %", "75.0 %", "81.2 %"))
     assert "<th>Δ static</th><td class=\"n\">ref.</td><td class=\"n\">-15.0 ± 2.1</td>" in table
+    assert "<th>Δ active</th><td class=\"n\">ref.</td><td class=\"n\">+0.0 ± 3.0</td>" in table  # never -0.0
     assert "80.0 % (-5.0 ± 2.0 points vs the first column" in table and "efficientnet_lite2/stage6 3" in table
     assert "kept the first" in table
 

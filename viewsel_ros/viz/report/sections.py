@@ -435,7 +435,7 @@ def _pm(d: Any) -> str:
     if not isinstance(d, Mapping) or num(d.get("mean")) is None:
         return "–"
     se = num(d.get("se"))
-    return f"{100 * num(d['mean']):+.1f}" + (f" ± {100 * se:.1f}" if se is not None else "")
+    return f"{round(100 * num(d['mean']), 1) + 0.0:+.1f}" + (f" ± {100 * se:.1f}" if se is not None else "")
 
 
 def ablation_section(report: Mapping[str, Any]) -> str:
@@ -490,8 +490,9 @@ def ablation_section(report: Mapping[str, Any]) -> str:
     if auto:
         chosen = auto.get("chosen") if isinstance(auto.get("chosen"), Mapping) else {}
         picks = ", ".join(f"{esc(k)} {esc(n)}" for k, n in chosen.items())
-        auto_t = (f'<p><b>Chosen inside each training fold</b> (static selection over every column and view, nested: '
-                  f'the honest figure for choosing the features too): {esc(pct(auto.get("accuracy")))} '
+        auto_t = (f'<p><b>Chosen inside each training fold</b> (the column with the best mean accuracy over views, '
+                  f'kept over the first only when it wins by more than a point, then its view by static selection; '
+                  f'nested: the honest figure for choosing the features too): {esc(pct(auto.get("accuracy")))} '
                   f'({esc(_pm(auto.get("difference")))} points vs the first column\'s static); outer folds per column: '
                   f'{picks}. On all trials: {esc(auto.get("reason", ""))}.</p>')
     cur_t = (f" The highlighted column, <code>{esc(cur)}</code>, is the one the rest of this page is about."
