@@ -258,19 +258,29 @@ def _forest_grid(loaded: Loaded, detectors: Sequence[str], params: dict[str, Any
     return {"grid_size": int(loaded.backbone.spec.fmap_size), **(params or {})}
 
 
+def check_backbone_names(names: Sequence[str], text: Any = None) -> None:
+    """The rule of a list of backbones (``--backbone A,B``): at least one, none named twice.
+
+    Raises:
+        ConfigError: an empty list (``text``: what the user wrote) or a name given twice.
+    """
+    if not names:
+        raise ConfigError("--backbone", f"no backbone name in {text!r}", "use e.g. --backbone efficientnet_lite0")
+    twice = sorted({n for n in names if list(names).count(n) > 1})
+    if twice:
+        raise ConfigError("--backbone", f"{twice[0]!r} is named twice", "name each backbone once")
+
+
 def as_loads(loaded: Loaded | Sequence[Loaded]) -> list[Loaded]:
     """One data set or one per backbone (the same trials, in the same order) as a list.
 
     Raises:
-        ConfigError: no data set, a backbone given twice, or data sets of different trials.
+        ConfigError: no data set, a backbone given twice (:func:`check_backbone_names`), or data
+            sets of different trials.
     """
     loads = [loaded] if isinstance(loaded, Loaded) else list(loaded)
-    if not loads:
-        raise ConfigError("--backbone", "no backbone given", "name one, e.g. --backbone efficientnet_lite0")
     names = [ld.backbone.spec.name for ld in loads]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ConfigError("--backbone", f"{twice[0]!r} is named twice", "name each backbone once")
+    check_backbone_names(names, loaded)
     ref = loads[0].dataset
     for ld in loads[1:]:
         ds = ld.dataset
@@ -319,7 +329,7 @@ def evaluate(loaded: Loaded | Sequence[Loaded], *, folds: int = 10, repeats: int
         risk: the user's level ``{"max_miss_rate": α or None, "delta": δ, "max_error": E or None}``
             (added to the report's miss rates; None: the report's standard ones only).
     """
-    from viewsel_ros.evaluate.ablation import ablation_table, combination_name
+    from viewsel_ros.evaluate.ablation import ablation_table, combination_name, kept_combination
     from viewsel_ros.evaluate.active import evaluate_active
     from viewsel_ros.evaluate.cv import make_splits
     from viewsel_ros.evaluate.report import build_report
@@ -349,8 +359,7 @@ def evaluate(loaded: Loaded | Sequence[Loaded], *, folds: int = 10, repeats: int
     svm_static: dict[str, dict[str, Any]] = {}
     if len(combos) > 1:
         svm_static = {c: static_of(ld, "svm", k, None) for c, (ld, k) in combos.items()}
-    primary = (ablation_table(svm_static, list(ds.views), splits)["auto"]["choice"] if choose_features
-               else next(iter(combos)))
+    primary = list(combos)[kept_combination(svm_static)[0]] if choose_features else next(iter(combos))
     pl, kind = combos[primary]
     forest_params = _forest_grid(pl, detectors, forest_params)
     per_det = {d: (svm_static[primary] if d == "svm" and primary in svm_static else static_of(pl, d, kind, forest_params))

@@ -17,7 +17,7 @@ from viewsel_ros.errors import ConfigError, ViewselError
 from viewsel_ros.cli.summary import summarize_report
 from viewsel_ros.fsutil import write_json
 from viewsel_ros.progress import ProgressBar
-from viewsel_ros.training import AUTO_FEATURES
+from viewsel_ros.training import AUTO_FEATURES, check_backbone_names
 
 log = logging.getLogger("viewsel_ros")
 
@@ -160,13 +160,9 @@ def _backbones(text: str | None) -> list[str]:
     from viewsel_ros.vision.backbone import DEFAULT_BACKBONE, get_spec
 
     names = [b.strip() for b in (text or DEFAULT_BACKBONE).split(",") if b.strip()]
-    if not names:
-        raise ConfigError("--backbone", f"no backbone name in {text!r}", "use e.g. --backbone efficientnet_lite0")
+    check_backbone_names(names, text)
     for b in names:
         get_spec(b, where="--backbone")
-    twice = sorted({b for b in names if names.count(b) > 1})
-    if twice:
-        raise ConfigError("--backbone", f"{twice[0]!r} is named twice", "name each backbone once")
     return names
 
 

@@ -35,11 +35,12 @@ from typing import Any
 import numpy as np
 
 from viewsel_ros.errors import DataError
-from viewsel_ros.evaluate.cv import Splits, mean_std, repeat_structure, view_scores
+from viewsel_ros.evaluate.cv import Splits, mean_std, repeat_structure
 from viewsel_ros.learn.mode import paired_gain
 from viewsel_ros.learn.static import choose_view
 
-__all__ = ["ABLATION_NOTE", "AUTO_MARGIN", "ablation_table", "choose_combination", "combination_name"]
+__all__ = ["ABLATION_NOTE", "AUTO_MARGIN", "ablation_table", "choose_combination", "combination_name",
+           "kept_combination"]
 
 #: the gain in mean-over-views accuracy another combination needs over the first to be chosen
 #: (one point, as the mode choice's margin)
@@ -67,6 +68,14 @@ def choose_combination(acc: np.ndarray, std: np.ndarray, margin: float = AUTO_MA
     if not means[c] > means[0] + margin:
         c = 0
     return c, choose_view(acc[c], std[c])
+
+
+def kept_combination(static: Mapping[str, Mapping[str, Any]]) -> tuple[int, int]:
+    """What ``train`` keeps: :func:`choose_combination` over every combination's per-view CV
+    figures on all trials ({combination: evaluate_static result}, in column order)."""
+    acc = np.array([[v["accuracy"] for v in r["per_view"].values()] for r in static.values()], dtype=np.float64)
+    std = np.array([[v["std"] for v in r["per_view"].values()] for r in static.values()], dtype=np.float64)
+    return choose_combination(acc, std)
 
 
 def _diff(x: Sequence[float], ref: Sequence[float]) -> dict[str, float]:
@@ -118,23 +127,18 @@ def ablation_table(static: Mapping[str, Mapping[str, Any]], views: Sequence[str]
                         "evaluate every combination with the same splits")
     n = len(views)
 
-    def per_repeat(vp: Any) -> np.ndarray:  # (R, n) accuracy of each view in each repeat
-        return vp.correct.sum(axis=1) / m
+    def per_repeat(c: str, vp: Any) -> dict[str, np.ndarray]:  # (R,) figures of each summary row
+        rep = vp.correct.sum(axis=1) / m  # (R, n) accuracy of each view in each repeat
+        r = static[c]
+        return {"mean_view": rep.mean(axis=1), "best_view": rep[:, views.index(r["best_view"])],
+                "static": np.asarray(r["static"]["repeat_accuracies"])}
 
-    ref_rep = per_repeat(vps[0])
-    ref = static[names[0]]
-    ref_best = views.index(ref["best_view"])
-    ref_rows = {"mean_view": ref_rep.mean(axis=1), "best_view": ref_rep[:, ref_best],
-                "static": np.asarray(ref["static"]["repeat_accuracies"])}
+    rows = [per_repeat(c, vp) for c, vp in zip(names, vps)]
     ref_active = (active or {}).get(names[0])
     columns = []
-    for c, vp in zip(names, vps):
+    for c, row in zip(names, rows):
         r = static[c]
-        rep = per_repeat(vp)
-        best = views.index(r["best_view"])
-        rows = {"mean_view": rep.mean(axis=1), "best_view": rep[:, best],
-                "static": np.asarray(r["static"]["repeat_accuracies"])}
-        diff = {k: _diff(rows[k], ref_rows[k]) for k in rows}
+        diff = {k: _diff(row[k], rows[0][k]) for k in row}
         act = (active or {}).get(c)
         if act is not None and ref_active is not None:
             diff["active"] = _diff(act["repeat_accuracies"], ref_active["repeat_accuracies"])
@@ -158,12 +162,11 @@ def ablation_table(static: Mapping[str, Mapping[str, Any]], views: Sequence[str]
         auto_pred[rep_of[f], te] = vps[chosen[f]].pred[rep_of[f], te, v]
     counts = (auto_pred == vps[0].y_idx[None, :]).sum(axis=1)
     a_acc, a_std = mean_std(counts[:, None], m)
-    full = [view_scores(vp) for vp in vps]
-    c_all, v_all = choose_combination(np.stack([a for a, _ in full]), np.stack([s for _, s in full]))
+    c_all, v_all = kept_combination(static)
     choice, choice_view = names[c_all], views[v_all]
     n_chosen = np.bincount(chosen, minlength=C)
     auto_rep = counts / m
-    means = [float(a.mean()) for a, _ in full]
+    means = [float(static[c]["mean_view_accuracy"]) for c in names]
     top = int(np.argmax(np.round(means, 12)))
     why = (f"the highest mean accuracy over views ({100 * means[c_all]:.1f} % vs {100 * means[0]:.1f} % for "
            f"{names[0]})" if c_all != 0 else
@@ -173,7 +176,7 @@ def ablation_table(static: Mapping[str, Mapping[str, Any]], views: Sequence[str]
               f"scores {100 * float(a_acc[0]):.1f} % nested (static {100 * float(static[names[0]]['static']['accuracy']):.1f} % "
               f"with {names[0]}) and kept {choice} in {int(n_chosen[c_all])} of {len(outer)} outer folds")
     auto = {"accuracy": float(a_acc[0]), "std": float(a_std[0]), "repeat_accuracies": [float(a) for a in auto_rep],
-            "difference": _diff(auto_rep, ref_rows["static"]),
+            "difference": _diff(auto_rep, rows[0]["static"]),
             "chosen": {names[i]: int(n_chosen[i]) for i in sorted(np.flatnonzero(n_chosen),
                                                                   key=lambda i: (-n_chosen[i], i))},
             "choice": choice, "choice_view": choice_view, "reason": reason}

@@ -481,13 +481,10 @@ class ActiveSelector(BaseEstimator):
 
     def _fit_stay(self, lab: np.ndarray) -> None:
         """The stay bonus (see the class doc) from the out-of-fold scores of the training trials."""
-        m = lab.shape[0]
-        sr = self.static_rank_
-        rows = np.arange(m)
+        rows = np.arange(lab.shape[0])
 
         def hits(bonus: float) -> np.ndarray:  # (m,) the first-ranked view's detector was right
-            first = rank_by_scores(active_scores(self.oof_scores_, self.score_a_, self.score_b_, sr, bonus), sr)[:, 0]
-            return lab[rows, first]
+            return lab[rows, self._oof_rank(bonus)[:, 0]]
 
         move, stay = hits(0.0), hits(STAY_BONUS)
         if self.stay == "off":
@@ -505,8 +502,11 @@ class ActiveSelector(BaseEstimator):
         the stay bonus included): the ranking the fallback thresholds and :func:`~viewsel_ros.evaluate.active.oof_paths`
         simulate."""
         self._check_fitted()
-        return rank_by_scores(active_scores(self.oof_scores_, self.score_a_, self.score_b_, self.static_rank_,
-                                            self.stay_bonus_), self.static_rank_)
+        return self._oof_rank(self.stay_bonus_)
+
+    def _oof_rank(self, bonus: float) -> np.ndarray:
+        return rank_by_scores(active_scores(self.oof_scores_, self.score_a_, self.score_b_, self.static_rank_, bonus),
+                              self.static_rank_)
 
     def _fit_thresholds(self, y_idx: Any, oof_pred: Any, oof_proba: Any, m: int, n: int) -> None:
         grid = np.asarray(self.threshold_grid, dtype=np.float64)
