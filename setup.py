@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = "viewsel_ros"
 
@@ -18,8 +18,12 @@ setup(
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
         (f"share/{PACKAGE}/models", sorted(glob(f"{PACKAGE}/models/*.onnx") + glob(f"{PACKAGE}/models/NOTICE"))),
     ],
+    # the SVM solver's iterations (viewsel_ros/learn/smo.py): plain C on the CPython API, no numpy headers;
+    # no fused multiply-add, so its arithmetic is the one the solver is specified by, on every CPU
+    ext_modules=[Extension(f"{PACKAGE}.learn.smo_loop", [f"{PACKAGE}/learn/smo_loop.c"],
+                           extra_compile_args=["-O2", "-ffp-contract=off"])],
     install_requires=["setuptools"],
-    zip_safe=True,
+    zip_safe=False,
     maintainer="viewsel_ros maintainers",
     maintainer_email="viewsel@example.com",
     description="Viewpoint selection for visual failure detection (ROS 2 Jazzy).",

@@ -268,3 +268,38 @@ def test_solve_shared_grams_plain_and_balanced_match_libsvm() -> None:
             np.testing.assert_allclose(K @ (alpha[p] * labels[p]) + b[p], ref.decision_function(K), atol=1e-4)
     one = solve_shared_grams(K[None], np.zeros(1, dtype=int), np.ones((1, 30)), np.ones((1, 30), bool))
     assert np.all(one[0] == 0) and one[1][0] == 1.0  # one label only: alpha 0, b = that label
+
+
+def test_unbuilt_solver_says_how_to_build_it() -> None:
+    """A source tree whose C solver was never compiled fails at import with the command that builds it."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "class Unbuilt:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'viewsel_ros.learn.smo_loop':\n"
+            "            raise ImportError('No module named viewsel_ros.learn.smo_loop')\n"
+            "sys.meta_path.insert(0, Unbuilt())\n"
+            "import viewsel_ros.learn.smo\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ), timeout=60)
+    assert proc.returncode != 0
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "viewsel_ros.learn.smo_loop, the compiled SVM solver (viewsel_ros/learn/smo_loop.c), is not built" in last, last
+    assert "make venv" in last and "colcon build" in last, last
+
+
+def test_solver_warns_when_it_stops_at_the_iteration_cap() -> None:
+    from sklearn.exceptions import ConvergenceWarning
+
+    from viewsel_ros.learn.smo import balanced_C, smo
+
+    r = np.random.default_rng(0)
+    Z = r.normal(size=(1, 30, 50))
+    K = Z @ Z.transpose(0, 2, 1)
+    y = np.where(np.arange(30) % 2 == 0, 1.0, -1.0)[None]
+    valid = np.ones((1, 30), dtype=bool)
+    with pytest.warns(ConvergenceWarning, match=r"stopped after 3 iterations with 1 problem\(s\) not converged"):
+        alpha, _ = smo(K, np.zeros(1, dtype=np.intp), y, balanced_C(y, valid, 1.0), valid, 1e-3, max_iter=3)
+    assert np.count_nonzero(alpha) <= 6  # three two-variable steps

@@ -162,27 +162,6 @@ def gram_bytes(m: int, S: int) -> int:
     return ((S * (S + 1)) // 2) ** 2 * int(m) * int(m) * 4
 
 
-def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
-           tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`~viewsel_ros.learn.smo.smo` on the problems' valid entries only.
-
-    A fold problem uses about two thirds of its node's images, a batch pads every node to the
-    largest: each problem is packed to its valid entries (in order; the solver never selects an
-    entry with a zero box, so the iterates are the same) and solved on its own Gram block, which
-    makes every SMO step work on ~30 % fewer entries. Returns ``(alpha, b)`` in the input layout.
-    """
-    kof = np.asarray(kof, dtype=np.intp)
-    P, n = y.shape
-    w = max(1, int(valid.sum(axis=1).max(initial=0)))
-    order = np.argsort(~valid, axis=1, kind="stable")[:, :w]  # valid entries first, in order
-    Kp = K[kof[:, None, None], order[:, :, None], order[:, None, :]]
-    take = lambda A: np.take_along_axis(A, order, axis=1)  # noqa: E731
-    a, b = smo(Kp, np.arange(P), take(y).copy(), take(Cb), take(valid), tol)
-    alpha = np.zeros((P, n))
-    np.put_along_axis(alpha, order, a, axis=1)
-    return alpha, b
-
-
 def _entropy(counts: np.ndarray) -> np.ndarray:
     """Entropy (nats) of weighted class counts along the last axis."""
     tot = counts.sum(axis=-1, keepdims=True)
@@ -410,8 +389,8 @@ class _Builder:
         yv = np.broadcast_to(ypm[:, None, :], valid.shape)
         Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
         kof = np.repeat(np.arange(B), kfm)
-        alpha, bias = _solve(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
-                             float(est.tol))
+        alpha, bias = smo(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
+                          float(est.tol))
         D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
         D += bias.reshape(B, kfm)[:, :, None]
         held = mb[:, None, :] & (foldb[:, None, :] == np.arange(kfm)[None, :, None])
@@ -434,7 +413,7 @@ class _Builder:
         # refit the chosen patches on all the node's (sampled) images
         v_all = mb[bsel]
         Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
-        a_all, b_all = _solve(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
+        a_all, b_all = smo(K, bsel, ypm[bsel], Cb_all, v_all, float(est.tol))
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
         ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []

@@ -1,7 +1,9 @@
 """The batched SVM solver and the one Platt calibration fit.
 
 :func:`smo` is libsvm's algorithm (SMO with second-order working set selection, the same stopping
-rule and the same bias rule) vectorised over a batch of dual problems; it agrees with
+rule and the same bias rule) over a batch of dual problems, its iterations compiled
+(``viewsel_ros/learn/smo_loop.c``, built by ``pip install`` / ``colcon build``; one problem after another with
+the GIL released, so views solved in threads use every core); it agrees with
 ``SVC(kernel="linear", class_weight="balanced")`` to the solver tolerance (``test/test_detectors.py``)
 and every SVM of the package comes from it: the per-view detectors (:mod:`viewsel_ros.learn.svm`),
 the active selector's ``S_{v,c}`` (:mod:`viewsel_ros.learn.active`), the forest's node classifiers
@@ -36,6 +38,12 @@ from sklearn.exceptions import ConvergenceWarning
 
 from viewsel_ros.errors import ConfigError, DataError
 
+try:
+    from viewsel_ros.learn import smo_loop
+except ImportError as exc:  # a source tree that was never built
+    raise ImportError(f"viewsel_ros.learn.smo_loop, the compiled SVM solver (viewsel_ros/learn/smo_loop.c), is not built ({exc}); "
+                      "install the package, which compiles it: `make venv` (pip install -e .) or `colcon build`") from exc
+
 __all__ = [
     "as_features_2d",
     "balanced_C",
@@ -50,8 +58,6 @@ __all__ = [
 ]
 
 _EPS = float(np.finfo(np.float64).eps)
-_TAU = 1e-12  # libsvm's TAU: curvature used when a pair's K_ii + K_jj - 2 K_ij <= 0
-_FAR = 1e300  # sentinel of masked entries in the SMO loop (finite, so 0 * _FAR == 0)
 # Memory budget (bytes) of one block of folds' Gram matrices in the fast path.
 _BLOCK_BYTES = 64 * 2**20
 # Largest trial count for which fold Gram matrices are built from pair products (see _fold_kernels).
@@ -123,105 +129,6 @@ def balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solver
-def _in_up(a: np.ndarray, C: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """libsvm's I_up: y = +1 and alpha < C, or y = -1 and alpha > 0."""
-    return (pos & (a < C)) | (~pos & (a > 0))  # np.where on masks is ~8x slower here
-
-
-def _in_low(a: np.ndarray, C: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """libsvm's I_low: y = +1 and alpha > 0, or y = -1 and alpha < C."""
-    return (pos & (a > 0)) | (~pos & (a < C))
-
-
-def _curvatures(K: np.ndarray, diag: np.ndarray) -> np.ndarray:
-    """libsvm's pair curvatures ``K_ii + K_tt - 2 K_it`` of every Gram matrix (B, n, n), computed
-    once with the same arithmetic the solver used per iteration; TAU where <= 0 and on the diagonal
-    (``K_ii + K_ii - 2 K_ii`` is exactly 0)."""
-    Q = diag[:, :, None] + diag[:, None, :]
-    Q -= 2.0 * K
-    Q[Q <= 0] = _TAU
-    idx = np.arange(K.shape[1])
-    Q[:, idx, idx] = _TAU
-    return Q
-
-
-def _gradient(a: np.ndarray, C: np.ndarray, pos: np.ndarray, U: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """F from its masked copies (every real entry is in I_up, where U = F, or in I_low, where L = F)."""
-    up = _in_up(a, C, pos)
-    return np.where(up, U, L)
-
-
-def _smo_loop(K: np.ndarray, Q: np.ndarray, U: np.ndarray, L: np.ndarray, a: np.ndarray, alpha: np.ndarray, F: np.ndarray,
-              act: np.ndarray, k_act: np.ndarray, y_act: np.ndarray, C_act: np.ndarray, pos_act: np.ndarray,
-              r: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The SMO iterations of :func:`smo`; fills ``alpha`` and ``F`` row by row as problems converge.
-
-    Returns ``(alpha, F, act)``: ``act`` lists the problems still running after ``max_iter``.
-    """
-    # A converged problem is recorded at once and then frozen (its step is 0, so its alpha never
-    # moves again); the working arrays are compacted only once an eighth of their rows are frozen.
-    live = np.ones(act.size, dtype=bool)
-    for _ in range(max_iter):
-        i = np.argmax(U, axis=1)
-        Fi = U[r, i]
-        F_low_min = L.min(axis=1)
-        going = ((Fi - F_low_min) >= tol) & live
-        if not going.all():
-            done = np.flatnonzero(live & ~going)
-            if done.size:
-                alpha[act[done]] = a[done]
-                F[act[done]] = _gradient(a[done], C_act[done], pos_act[done], U[done], L[done])
-                live[done] = False
-            keep = np.flatnonzero(live)
-            if keep.size == 0:
-                return alpha, F, keep
-            if 8 * (live.size - keep.size) >= live.size:
-                act, k_act, y_act, C_act, pos_act = act[keep], k_act[keep], y_act[keep], C_act[keep], pos_act[keep]
-                a, U, L, i, Fi = a[keep], U[keep], L[keep], i[keep], Fi[keep]
-                r = np.arange(act.size)
-                live = np.ones(act.size, dtype=bool)
-        quad = Q[k_act, i, :]
-        # gd = Fi - F on I_low (there L = F); off I_low it is about -_FAR. libsvm picks j among I_low
-        # with gd > 0, minimising -gd^2 / quad, i.e. maximising gd^2 / quad: clipping gd at 0 gives
-        # every other entry 0, below every candidate's strictly positive value (a running problem
-        # has one with gd >= tol), so the argmax is libsvm's j
-        gd = Fi[:, None] - L
-        np.maximum(gd, 0.0, out=gd)
-        np.multiply(gd, gd, out=gd)
-        gd /= quad
-        j = np.argmax(gd, axis=1)
-        with np.errstate(over="ignore", invalid="ignore"):  # frozen rows (their step is set to 0 below)
-            t_star = (Fi - L[r, j]) / quad[r, j]
-        yi, yj = y_act[r, i], y_act[r, j]
-        ai, aj = a[r, i], a[r, j]
-        Ci, Cj = C_act[r, i], C_act[r, j]
-        ub_i = np.where(yi > 0, Ci - ai, ai)
-        ub_j = np.where(yj > 0, aj, Cj - aj)
-        t = np.minimum(t_star, np.minimum(ub_i, ub_j))
-        if not live.all():
-            t = np.where(live, t, 0.0)
-        a[r, i] = np.where(t >= ub_i, np.where(yi > 0, Ci, 0.0), ai + yi * t)
-        a[r, j] = np.where(t >= ub_j, np.where(yj > 0, 0.0, Cj), aj - yj * t)
-        step = K[k_act, i, :]
-        step -= K[k_act, j, :]
-        step *= t[:, None]
-        U -= step
-        L -= step
-        # re-mask the two moved entries (i != j; F there is whichever of U, L is unmasked)
-        ij = np.stack((i, j), axis=1)
-        rr = r[:, None]
-        Uij = U[rr, ij]
-        Ft = np.where(Uij > -_FAR, Uij, L[rr, ij])
-        at, Ct, pt = a[rr, ij], C_act[rr, ij], pos_act[rr, ij]
-        U[rr, ij] = Ft - (~_in_up(at, Ct, pt)) * _FAR
-        L[rr, ij] = Ft + (~_in_low(at, Ct, pt)) * _FAR
-    else:
-        act, a, C_act, pos_act, U, L = act[live], a[live], C_act[live], pos_act[live], U[live], L[live]
-        alpha[act] = a
-        F[act] = _gradient(a, C_act, pos_act, U, L)
-    return alpha, F, act
-
-
 def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
          tol: float, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Solve a batch of C-SVM duals (libsvm's SMO, second-order working set selection).
@@ -245,31 +152,15 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     P, n = y.shape
     if max_iter is None:
         max_iter = max(10_000, 100 * n)
+    K = np.ascontiguousarray(K, dtype=np.float64)
+    yv = np.array(y, dtype=np.float64)
     alpha = np.zeros((P, n))
-    F = y.astype(np.float64).copy()  # F_t = -y_t * gradient_t = y_t - sum_s alpha_s y_s K_ts
-    diag = np.einsum("bii->bi", K)
-    # Working copies of the problems still running (compacted as problems converge).
-    act = np.arange(P)
-    k_act = np.asarray(kof, dtype=np.intp).copy()
-    a = alpha.copy()
-    y_act = y.astype(np.float64)
-    C_act = Cb.astype(np.float64)
-    pos_act = y_act > 0
-    r = np.arange(P)
-    Q = _curvatures(K, diag)
-    # The gradient is kept twice, masked: U = F where t is in libsvm's I_up set, else -_FAR; L = F
-    # where t is in I_low, else +_FAR (a -/+ _FAR sentinel instead of -/+inf: never selected while
-    # the set has a member, and a problem whose set is empty stops, its gap being < 0, either way).
-    # Both take the same gradient step, so their unmasked entries are F bit for bit, and a masked
-    # entry stays exactly -/+_FAR (|step| << ulp(_FAR)); only the two entries an iteration moves can
-    # change set, so only they are re-masked. The iterates are exactly libsvm's (and exactly those of
-    # recomputing the masks every iteration), at about half the passes over the (P, n) arrays.
-    U = F - (~_in_up(a, C_act, pos_act)) * _FAR
-    L = F + (~_in_low(a, C_act, pos_act)) * _FAR
-
-    alpha, F, act = _smo_loop(K, Q, U, L, a, alpha, F, act, k_act, y_act, C_act, pos_act, r, tol, max_iter)
-    if act.size:
-        warnings.warn(f"SVM solver stopped after {max_iter} iterations with {act.size} problem(s) "
+    F = yv.copy()  # F_t = -y_t * gradient_t = y_t - sum_s alpha_s y_s K_ts
+    # the iterations run compiled (viewsel_ros/learn/smo_loop.c, the GIL released), one problem after another
+    left = smo_loop.solve(K, np.ascontiguousarray(kof, dtype=np.int64), yv,
+                      np.ascontiguousarray(Cb, dtype=np.float64), alpha, F, K.shape[0], P, n, float(tol), int(max_iter))
+    if left:
+        warnings.warn(f"SVM solver stopped after {max_iter} iterations with {left} problem(s) "
                       f"not converged to tol={tol}", ConvergenceWarning, stacklevel=3)
     # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval.
     yG = -F
@@ -293,15 +184,16 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
 # ----------------------------------------------------------------------------- fast path
 def _fold_index(folds: Sequence[tuple[np.ndarray, np.ndarray]], m: int, where: str
                 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    out = []
-    for f, (tr, te) in enumerate(folds):
-        tr = np.asarray(tr, dtype=np.intp).ravel()
-        te = np.asarray(te, dtype=np.intp).ravel()
+    out = [(np.asarray(tr, dtype=np.intp).ravel(), np.asarray(te, dtype=np.intp).ravel()) for tr, te in folds]
+    for f, (tr, te) in enumerate(out):
         if tr.size == 0 or te.size == 0:
             raise DataError(where, f"fold {f} has an empty training or test part", "use make_splits to build folds")
-        if tr.min() < 0 or te.min() < 0 or tr.max() >= m or te.max() >= m:
+    if out:
+        # one pass over all folds' indices; the first fold out of range is then looked up
+        idx = np.concatenate([np.concatenate(fold) for fold in out])
+        if idx.min() < 0 or idx.max() >= m:
+            f = next(f for f, (tr, te) in enumerate(out) if min(tr.min(), te.min()) < 0 or max(tr.max(), te.max()) >= m)
             raise DataError(where, f"fold {f} indexes trials outside 0..{m - 1}", "use make_splits to build folds")
-        out.append((tr, te))
     return out
 
 
@@ -396,8 +288,8 @@ def _fold_kernels(X: np.ndarray, folds: list[tuple[np.ndarray, np.ndarray]], met
         Kfull -= a[:, :, None]
         Kfull -= a[:, None, :]
         Kfull += c[:, None, None]
-        yield start, [Kfull[b][np.ix_(tr, tr)] for b, (tr, _) in enumerate(fl)], \
-            [Kfull[b][np.ix_(te, tr)] for b, (tr, te) in enumerate(fl)]
+        yield start, [Kfull[b][tr[:, None], tr] for b, (tr, _) in enumerate(fl)], \
+            [Kfull[b][te[:, None], tr] for b, (tr, te) in enumerate(fl)]
 
 
 def _solve_folds(Ktr: list[np.ndarray], Kte: list[np.ndarray], y_tr: list[np.ndarray], n_classes: int,
@@ -461,16 +353,17 @@ def oof_decisions(X: np.ndarray, y_idx: np.ndarray, n_classes: int,
     if n_classes < 2:
         raise DataError(where, f"{n_classes} class(es); a detector needs at least two", "record both outcomes")
     fl = _fold_index(folds, Xf.shape[0], where)
-    y_tr = []
-    for f, (tr, _) in enumerate(fl):
-        yy = y_idx[tr]
-        present = np.bincount(yy, minlength=n_classes)
-        if (present == 0).any():
-            missing = [int(c) for c in np.flatnonzero(present == 0)]
-            raise DataError(where, f"the training part of fold {f} has no trial of class index {missing}",
-                            "use stratified folds (make_splits) with at most as many folds as the "
-                            "smallest class has trials")
-        y_tr.append(yy)
+    y_tr = [y_idx[tr] for tr, _ in fl]
+    # the classes each fold's training part holds, all folds at once
+    counts = np.zeros((len(fl), n_classes), dtype=np.intp)
+    np.add.at(counts, (np.repeat(np.arange(len(fl)), [yy.size for yy in y_tr]), np.concatenate(y_tr)), 1)
+    lacking = np.flatnonzero((counts == 0).any(axis=1))
+    if lacking.size:
+        f = int(lacking[0])
+        missing = [int(c) for c in np.flatnonzero(counts[f] == 0)]
+        raise DataError(where, f"the training part of fold {f} has no trial of class index {missing}",
+                        "use stratified folds (make_splits) with at most as many folds as the "
+                        "smallest class has trials")
     out: list[np.ndarray] = []
     for start, Ktr, Kte in _fold_kernels(Xf, fl, gram):
         out.extend(_solve_folds(Ktr, Kte, y_tr[start:start + len(Ktr)], n_classes, float(C), float(tol)))
