@@ -42,8 +42,8 @@ def make_bag(path: Path, trials: int, seed: int = 0, image_format: str = "rgb8")
     return path
 
 
-#: the data set line `viewsel` prints: "(4.6 s, 0 images through the CNN, 0 decoded)"
-LOAD_LINE = re.compile(r"\(([\d.]+) s, (\d+) images through the CNN(?:, (\d+) decoded)?\)")
+#: the data set line `viewsel` prints: "(efficientnet_lite0: 4.6 s, 0 images through the CNN, 0 decoded)"
+LOAD_LINE = re.compile(r"\((?:[\w.-]+: )?([\d.]+) s, (\d+) images through the CNN(?:, (\d+) decoded)?\)")
 RUNS: list[dict] = []
 
 

@@ -23,12 +23,15 @@ Prints
   6. with ``--profile``, where a forest fit's CPU time goes (the 10 outer forests of one view as
      ``evaluate`` fits them: SMO, Gram matrices, integral maps, out-of-bag outputs, the rest).
 
+``--commands DIR`` only times ``viewsel evaluate --detector forest`` and ``viewsel train --detector
+forest`` with their defaults (10 x 10 nested) on ``bags/insertion_40``, each in its own process.
 ``--repeats R`` runs item 2 with R repeats of 10 folds (the README's 10 x 10 protocol: ``--repeats 10``).
 ``--big M`` only fits one forest (``--big-trees``, default 4) on M synthetic trials of 1280 x 7 x 7
 maps (uniform noise, a planted 2 x 2-cell patch) and prints its peak RSS and time: no trial cap.
 
     .venv/bin/python bench/bench_forest.py [--views 20] [--repeats 1] [--cache /tmp/forest_bench.npz] [--align]
                                            [--profile] [--skip-parallel]
+    .venv/bin/python bench/bench_forest.py --commands DIR [--trees 100]   # the two commands, timed
 """
 
 from __future__ import annotations
@@ -185,6 +188,40 @@ def big_forest(m: int, trees: int) -> None:
           f"before the fit {rss0:.2f} GiB); out-of-bag accuracy {f.oob_score_:.3f}")
 
 
+def time_commands(trees: int, workdir: Path) -> None:
+    """Issue 13's goal: `viewsel evaluate --detector forest` and `viewsel train --detector forest` with
+    their defaults (10 x 10 nested, 100 trees) on bags/insertion_40, each in its own process: wall, CPU
+    (user + sys of the process and its threads), the load around it, and the report's figures."""
+    import json
+    import resource
+    import subprocess
+    import sys
+
+    exe = str(Path(sys.executable).with_name("viewsel"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    common = [str(BAG), "--views", str(VIEWS_FILE), "--detector", "forest", "--trees", str(trees)]
+    for verb, extra in (("evaluate", ["--report", str(workdir / "evaluate.json")]),
+                        ("train", ["--out", str(workdir / "model")])):
+        load0 = os.getloadavg()[0]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        proc = subprocess.run([exe, verb, *common, *extra], capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise SystemExit(f"viewsel {verb} failed:\n{proc.stderr[-2000:]}")
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        print(f"viewsel {verb} --detector forest ({trees} trees, 10 x 10 nested): wall {wall:.0f} s = {wall / 60:.1f} min "
+              f"(goal < 5 min), CPU {cpu:.0f} s ({cpu / wall:.2f} cores), 1-min load {load0:.1f} before, "
+              f"{os.getloadavg()[0]:.1f} after")
+    rep = json.loads((workdir / "evaluate.json").read_text())
+    d = rep["detectors"]["forest"]
+    act = rep["active"]["forest"]
+    print(f"   evaluate's figures (10 repeats x 10 folds, paired splits): mean view {100 * d['mean_view_accuracy']:.1f} %, "
+          f"best view {d['best_view']} {100 * d['best_view_accuracy']:.1f} %, static (nested) "
+          f"{100 * d['static']['accuracy']:.1f} %, active (nested) {100 * act['accuracy']:.1f} %; report {workdir / 'evaluate.json'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--views", type=int, default=20, help="views in the measured full evaluation (<= 20)")
@@ -198,7 +235,14 @@ def main() -> None:
                     help="write heat-map overlays of the best view (a success and a failure trial) to this PNG")
     ap.add_argument("--big", type=int, default=0, metavar="M", help="only fit one forest on M synthetic trials")
     ap.add_argument("--big-trees", type=int, default=4)
+    ap.add_argument("--commands", type=Path, default=None, metavar="DIR",
+                    help="only time `viewsel evaluate` and `viewsel train` --detector forest with their defaults "
+                         "(10 x 10 nested) on bags/insertion_40, writing into DIR (issue 13)")
+    ap.add_argument("--trees", type=int, default=100, help="trees with --commands (default 100, the paper's)")
     args = ap.parse_args()
+    if args.commands is not None:
+        time_commands(args.trees, args.commands)
+        return
     if args.big:
         big_forest(args.big, args.big_trees)
         return

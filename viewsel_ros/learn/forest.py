@@ -60,13 +60,14 @@ How a node is trained (all nodes of one depth of all trees at once)
       random groups; the gain is measured on the real classes.
     * The node's class probability (heat maps) is a Platt sigmoid of its decision value, fitted
       on the out-of-fold decisions of the chosen patch.
-    * Speed (``bench/bench_forest.py``, this 2-core machine): ~7 ms per tree of 36 images
-      (25 patches x 3 folds per node, ~3 splits per tree); the 20-view x 40-trial 10-fold
-      evaluation (20 000 trees) takes ~2.5 min. Two threads or two processes over views gave
-      1.0x-1.3x resp. 1.0x-1.8x in three runs on these 2 vCPUs, so the trees are grown serially,
-      vectorised over all nodes of a depth (parallelism over views is the caller's choice). About
-      half of a fit is the SMO (``bench_forest.py --profile``); each fold problem is packed to its
-      own images before it (:func:`_solve`), and a level's arrays are built in chunks of nodes of
+    * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.3 s of CPU per 100-tree
+      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree), a third of it the SMO
+      (compiled, :mod:`viewsel_ros.learn.smo`), the rest numpy: the shared Gram matrices, the
+      candidates' centred Gram matrices, the region means of the chosen patches, the bookkeeping.
+      The trees are grown serially, vectorised over all nodes of a depth; the CV loop grows views in
+      two threads (the compiled SMO lets go of the GIL). Each fold problem is packed to its own
+      images before the SMO (:func:`_solve`: fewer entries per step, and the bias's sum over the free
+      vectors runs in that order, which a seed's forest depends on to the last bit). A level's arrays are built in chunks of nodes of
       at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest on any thread count).
     * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
       samples, when pure, when a class present has fewer than 2 distinct images (no held-out
@@ -160,6 +161,27 @@ def _rect_grams(Fs: np.ndarray) -> np.ndarray:
 def gram_bytes(m: int, S: int) -> int:
     """Bytes of the shared rectangle Gram matrices of m images on an S x S grid (float32)."""
     return ((S * (S + 1)) // 2) ** 2 * int(m) * int(m) * 4
+
+
+def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
+           tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~viewsel_ros.learn.smo.smo` on the problems' valid entries only.
+
+    A fold problem uses about two thirds of its node's images, a batch pads every node to the
+    largest: each problem is packed to its valid entries (in order; the solver never selects an
+    entry with a zero box, so the iterates are the same) and solved on its own Gram block, which
+    makes every SMO step work on ~30 % fewer entries. Returns ``(alpha, b)`` in the input layout.
+    """
+    kof = np.asarray(kof, dtype=np.intp)
+    P, n = y.shape
+    w = max(1, int(valid.sum(axis=1).max(initial=0)))
+    order = np.argsort(~valid, axis=1, kind="stable")[:, :w]  # valid entries first, in order
+    Kp = K[kof[:, None, None], order[:, :, None], order[:, None, :]]
+    take = lambda A: np.take_along_axis(A, order, axis=1)  # noqa: E731
+    a, b = smo(Kp, np.arange(P), take(y).copy(), take(Cb), take(valid), tol)
+    alpha = np.zeros((P, n))
+    np.put_along_axis(alpha, order, a, axis=1)
+    return alpha, b
 
 
 def _entropy(counts: np.ndarray) -> np.ndarray:
@@ -389,8 +411,8 @@ class _Builder:
         yv = np.broadcast_to(ypm[:, None, :], valid.shape)
         Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
         kof = np.repeat(np.arange(B), kfm)
-        alpha, bias = smo(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
-                          float(est.tol))
+        alpha, bias = _solve(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
+                             float(est.tol))
         D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
         D += bias.reshape(B, kfm)[:, :, None]
         held = mb[:, None, :] & (foldb[:, None, :] == np.arange(kfm)[None, :, None])
@@ -413,7 +435,7 @@ class _Builder:
         # refit the chosen patches on all the node's (sampled) images
         v_all = mb[bsel]
         Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
-        a_all, b_all = smo(K, bsel, ypm[bsel], Cb_all, v_all, float(est.tol))
+        a_all, b_all = _solve(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
         ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []
@@ -630,13 +652,14 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         arrays = builder.arrays()
         self._set_runtime({**self._meta(), **arrays})
         if self.oob_score:
-            self._fit_oob(F, y_idx, builder.inbag)
+            self._fit_oob(builder.II, y_idx, builder.inbag)
         return self
 
-    def _fit_oob(self, F: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
+    def _fit_oob(self, II: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
+        """Out-of-bag outputs from the training maps' integral images ``II`` (the fit's own)."""
         rt = self.runtime_
         oob = ~inbag.T  # (m, T)
-        nodes, _ = rt._paths(integral_maps(F), active=oob)  # only the ~37 % of pairs that count
+        nodes, _ = rt._paths(II, active=oob)  # only the ~37 % of pairs that count
         val = rt.value[rt._leaves(nodes)]  # (m, T, k)
         n_oob = oob.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):

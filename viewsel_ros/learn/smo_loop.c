@@ -14,6 +14,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <stdint.h>
 
 #define TAU 1e-12 /* libsvm's TAU: the curvature of a pair whose K_ii + K_jj - 2 K_ij <= 0 */
@@ -21,35 +22,38 @@
 static int in_up(double a, double c, double y) { return y > 0 ? a < c : a > 0; }
 static int in_low(double a, double c, double y) { return y > 0 ? a > 0 : a < c; }
 
-/* One problem to convergence (or max_iter steps); returns 1 if it converged. */
+/* One problem to convergence (or max_iter steps); returns 1 if it converged. ``up``, ``low``: n
+ * bytes of scratch (working-set membership, updated for the two entries a step moves). */
 static int solve_one(const double *K, Py_ssize_t n, const double *y, const double *C, double *a,
-                     double *F, double tol, long max_iter)
+                     double *F, double tol, long max_iter, char *up, char *low)
 {
+    Py_ssize_t s;
+    for (s = 0; s < n; s++) {
+        up[s] = (char)in_up(a[s], C[s], y[s]);
+        low[s] = (char)in_low(a[s], C[s], y[s]);
+    }
     for (long it = 0; it < max_iter; it++) {
-        Py_ssize_t i = -1, s;
-        double Fi = 0.0, Fmin = 0.0;
-        int have_low = 0;
+        /* i: the first largest F on I_up; Fmin: the smallest F on I_low (F is finite) */
+        Py_ssize_t i = -1;
+        double Fi = -HUGE_VAL, Fmin = HUGE_VAL;
         for (s = 0; s < n; s++) {
-            if (in_up(a[s], C[s], y[s]) && (i < 0 || F[s] > Fi)) {
+            double f = F[s];
+            double fu = up[s] ? f : -HUGE_VAL, fl = low[s] ? f : HUGE_VAL;
+            if (fu > Fi) {
                 i = s;
-                Fi = F[s];
+                Fi = fu;
             }
-            if (in_low(a[s], C[s], y[s]) && (!have_low || F[s] < Fmin)) {
-                Fmin = F[s];
-                have_low = 1;
-            }
+            Fmin = fl < Fmin ? fl : Fmin;
         }
-        if (i < 0 || !have_low || !(Fi - Fmin >= tol))
+        if (i < 0 || Fmin == HUGE_VAL || !(Fi - Fmin >= tol))
             return 1;
         const double *Ki = K + i * n;
         const double Kii = Ki[i];
         Py_ssize_t j = 0;
         double best = 0.0, quad_j = TAU;
         for (s = 0; s < n; s++) {
-            if (!in_low(a[s], C[s], y[s]))
-                continue;
             double d = Fi - F[s];
-            if (!(d > 0))
+            if (!low[s] || !(d > 0))
                 continue;
             double q = (Kii + K[s * n + s]) - 2.0 * Ki[s];
             if (q <= 0 || s == i)
@@ -70,6 +74,10 @@ static int solve_one(const double *K, Py_ssize_t n, const double *y, const doubl
         double t = t_star < ub ? t_star : ub;
         a[i] = t >= ub_i ? (yi > 0 ? Ci : 0.0) : ai + yi * t;
         a[j] = t >= ub_j ? (yj > 0 ? 0.0 : Cj) : aj - yj * t;
+        up[i] = (char)in_up(a[i], Ci, yi);
+        low[i] = (char)in_low(a[i], Ci, yi);
+        up[j] = (char)in_up(a[j], Cj, yj);
+        low[j] = (char)in_low(a[j], Cj, yj);
         const double *Kj = K + j * n;
         for (s = 0; s < n; s++)
             F[s] -= (Ki[s] - Kj[s]) * t;
@@ -122,13 +130,20 @@ static PyObject *solve(PyObject *self, PyObject *args)
             goto e6;
         }
     }
+    char *scratch = PyMem_RawMalloc(2 * (size_t)(n > 0 ? n : 1));
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto e6;
+    }
     Py_ssize_t left = 0;
     Py_BEGIN_ALLOW_THREADS
     const double *K = (const double *)bK.buf, *y = (const double *)by.buf, *C = (const double *)bC.buf;
     double *a = (double *)ba.buf, *F = (double *)bF.buf;
     for (Py_ssize_t p = 0; p < P; p++)
-        left += !solve_one(K + kof[p] * n * n, n, y + p * n, C + p * n, a + p * n, F + p * n, tol, max_iter);
+        left += !solve_one(K + kof[p] * n * n, n, y + p * n, C + p * n, a + p * n, F + p * n, tol, max_iter,
+                           scratch, scratch + n);
     Py_END_ALLOW_THREADS
+    PyMem_RawFree(scratch);
     PyBuffer_Release(&bF);
     PyBuffer_Release(&ba);
     PyBuffer_Release(&bC);
