@@ -2,14 +2,15 @@
  *
  * libsvm's algorithm (second-order working set selection, libsvm's stopping rule), one problem
  * after another, with the GIL released: every operation is the one the vectorised numpy loop it
- * replaces performed, in the same order, so the iterates are the same bit for bit
- * (built with -ffp-contract=off: no fused multiply-add may merge two roundings into one).
+ * replaced (learn/smo.py before issue 13's compiled solver) performed, in the same order, so the
+ * iterates are the same bit for bit (built with -ffp-contract=off: no fused multiply-add may merge
+ * two roundings into one). The bias (libsvm's rho) is computed by the caller, in numpy.
  *
  * Problem p: min 1/2 a^T Q a - sum(a), Q_st = y_s y_t K_st, 0 <= a_s <= C_s, y^T a = 0, with
  * K = K[kof[p]]. F_t = y_t - sum_s a_s y_s K_ts is -y_t times the gradient. Entries with C = 0
  * and a = 0 are in neither working set (padding). The caller starts from a = 0, F = y.
  *
- * solve(K, kof, y, C, alpha, F, tol, max_iter) -> problems not converged within max_iter
+ * solve(K, kof, y, C, alpha, F, B, P, n, tol, max_iter) -> problems not converged within max_iter
  *   K (B, n, n), y, C, alpha, F (P, n): float64, C-contiguous; kof (P,) int64; alpha, F written.
  */
 #define PY_SSIZE_T_CLEAN
