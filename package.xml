@@ -13,7 +13,7 @@
        API newer than it is used (timer autostart, rclpy.event_handler, post-set parameter callbacks
        are all in 7.1.1). -->
   <buildtool_depend>python3-setuptools</buildtool_depend>
-  <!-- the compiled SVM solver (viewsel_ros/learn/_smo.c, a plain CPython extension): Python's headers
+  <!-- the compiled SVM solver (viewsel_ros/learn/smo_loop.c, a plain CPython extension): Python's headers
        and a C compiler (build-essential, on every ROS 2 development machine) -->
   <build_depend>python3-dev</build_depend>
 

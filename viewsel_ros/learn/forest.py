@@ -61,7 +61,7 @@ How a node is trained (all nodes of one depth of all trees at once)
     * The node's class probability (heat maps) is a Platt sigmoid of its decision value, fitted
       on the out-of-fold decisions of the chosen patch.
     * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.3 s of CPU per 100-tree
-      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree), a third of it the SMO
+      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree), a sixth of it the SMO
       (compiled, :mod:`viewsel_ros.learn.smo`), the rest numpy: the shared Gram matrices, the
       candidates' centred Gram matrices, the region means of the chosen patches, the bookkeeping.
       The trees are grown serially, vectorised over all nodes of a depth; the CV loop grows views in
