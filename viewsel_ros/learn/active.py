@@ -300,12 +300,7 @@ class ActiveSelector(BaseEstimator):
         elif not (isinstance(self.threshold, (int, float, np.number)) and np.isfinite(float(self.threshold))):
             raise ConfigError(f"{w}.threshold", f"must be 'auto' or a finite number, got {self.threshold!r}",
                               "use 'auto' or e.g. 0.9")
-        if isinstance(self.stay, str):
-            stay_ok = self.stay in STAY_RULES
-        else:
-            stay_ok = isinstance(self.stay, (int, float, np.number)) and not isinstance(self.stay, bool) and \
-                bool(np.isfinite(float(self.stay))) and float(self.stay) >= 0
-        if not stay_ok:
+        if not _valid_stay(self.stay):
             raise ConfigError(f"{w}.stay", f"must be 'auto', 'off' or a finite number >= 0, got {self.stay!r}",
                               "use stay='auto' (learned), 'off' (the paper's rule) or e.g. 0.5")
         if isinstance(self.stay_se, bool) or not isinstance(self.stay_se, (int, float, np.number)) or \
@@ -644,7 +639,7 @@ class ActiveSelector(BaseEstimator):
         if "stay" in d:
             text = str(np.asarray(d["stay"]))
             try:
-                ok = text in STAY_RULES or (np.isfinite(float(text)) and float(text) >= 0)
+                ok = _valid_stay(_stay_param(d["stay"]))
             except ValueError:
                 ok = False
             if not ok:
@@ -691,6 +686,14 @@ class ActiveSelector(BaseEstimator):
         sel.n_views_, sel.n_features_in_ = sel.coef_.shape
         sel.context_free_ = not sel.runtime().needs_iov_image
         return sel
+
+
+def _valid_stay(stay: Any) -> bool:
+    """The rule of the ``stay`` parameter: a name of :data:`STAY_RULES` or a finite number >= 0."""
+    if isinstance(stay, str):
+        return stay in STAY_RULES
+    return isinstance(stay, (int, float, np.number)) and not isinstance(stay, bool) and \
+        bool(np.isfinite(float(stay))) and float(stay) >= 0
 
 
 def _stay_param(value: Any) -> float | str:

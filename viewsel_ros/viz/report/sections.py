@@ -448,8 +448,10 @@ def ablation_section(report: Mapping[str, Any]) -> str:
     if not cols:
         return ""
     views = [str(v) for v in ab.get("views") or cols[0]["per_view"]]
+    from viewsel_ros.evaluate.ablation import combination_name
+
     bb = report.get("backbone", {}).get("name") if isinstance(report.get("backbone"), Mapping) else None
-    cur = f"{bb}/{report.get('features')}" if bb else None
+    cur = combination_name(bb, str(report.get("features"))) if bb else None
     ref = ab.get("reference", cols[0].get("name"))
 
     def head(c: Mapping[str, Any]) -> str:
