@@ -179,7 +179,7 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
         params: SVM parameters (``C``, ``tol``, ``calibration``, ``calibration_folds``, ``random_state``),
             or forest parameters.
         selector_params: :class:`ActiveSelector` parameters.
-        n_jobs: views in parallel threads.
+        n_jobs: views in parallel (threads; worker processes for the forest, see ``run_folds``).
         progress: (forest) ``progress(done, total, text)`` after each view's forest.
 
     Returns:
@@ -575,7 +575,7 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         selector_params: :class:`~viewsel_ros.learn.active.ActiveSelector` parameters.
         mode_margin, mode_z: the rule of :func:`~viewsel_ros.learn.active.select_mode`.
         progress: ``progress(done, total, text)`` after each view of the CV pass and each outer fold.
-        n_jobs: parallel threads for the per-view CV pass (None: min(2, CPUs)); the outer folds'
+        n_jobs: parallel threads (forest: worker processes) for the per-view CV pass (None: min(2, CPUs)); the outer folds'
             selectors are fitted one after the other (their many small array operations hold
             the GIL, so threads would only slow them down). Results do not depend on it.
         forest_outputs: (forest) the ``(preds, decisions, extras)`` of the outer folds from a previous

@@ -252,8 +252,10 @@ def run_folds(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: i
     """Predictions (and decisions) of every view on every fold: ``[view][fold] -> (n_test, ...)``,
     and per view what else the decider returned (the forest's out-of-bag outputs; else None).
 
-    Views run in ``n_jobs`` threads (numpy releases the GIL in its loops and matrix products) with
-    BLAS limited to one thread, so results do not depend on ``n_jobs``.
+    Views run in ``n_jobs`` threads (numpy releases the GIL in its loops and matrix products), or
+    for the forest's decider (``detector="forest"``) in ``n_jobs`` worker processes
+    (:mod:`viewsel_ros.evaluate.forest_workers`), always with BLAS limited to one thread, so results
+    do not depend on ``n_jobs``.
     """
     n = X.shape[1]
     jobs = resolve_jobs(n_jobs)
@@ -264,6 +266,21 @@ def run_folds(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: i
         return decider(np.ascontiguousarray(X[:, v, :], dtype=dtype), labels, y_idx, n_classes, fold_list)
 
     out: list[Any] = [None] * n
+    spec = getattr(decider, "spec", None)
+    if spec is not None and jobs > 1 and n > 1:
+        # the forest: views in worker processes (threads queue for the GIL between its small numpy calls)
+        from viewsel_ros.evaluate.forest_workers import grow_views
+
+        finished = 0
+
+        def done(v: int) -> None:
+            nonlocal finished
+            finished += 1
+            if progress is not None:
+                progress(finished, n, f"{tag}: {names[v]}")
+
+        out = grow_views(X, labels, y_idx, n_classes, fold_list, spec, jobs, getattr(decider, "tick", None), done)
+        return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out]
     with threadpool_limits(limits=1, user_api="blas"):
         if jobs == 1 or n == 1:
             for v in range(n):
@@ -313,7 +330,8 @@ def cross_val_view_predictions(X: np.ndarray, y: Any, splits: Splits, *, detecto
         detector: ``"svm"`` or an unfitted scikit-learn classifier.
         params: detector parameters for a named detector (``{"C": 1.0, "tol": 1e-3}``).
         progress: ``progress(done, total, text)`` after each view.
-        n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
+        n_jobs: views processed in parallel (threads; a named ``"forest"``: worker processes; None:
+            min(2, CPUs)); results do not depend on it.
 
     Returns:
         A :class:`ViewPredictions`.

@@ -179,6 +179,10 @@ def forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat_
         return preds, decs, extra
 
     forest.float32 = True  # type: ignore[attr-defined]
+    forest.tick = tick  # type: ignore[attr-defined]
+    # how a worker process builds the same decider (evaluate/forest_workers.py): plain JSON values
+    forest.spec = {"settings": {k: v.item() if isinstance(v, np.generic) else v for k, v in settings.items()},  # type: ignore[attr-defined]
+                   "all_data": bool(all_data), "heat_trials": sorted(wanted), "keep_models": bool(keep_models)}
     return forest
 
 

@@ -70,7 +70,8 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         heat_trials: (forest) trial indices whose out-of-fold heat maps to return under ``"_heat"``
             {view: {trial: (cells (S, S), proba (k,))}}, from the first outer fold testing each.
         progress: ``progress(done, total, text)`` after each view.
-        n_jobs: views processed in parallel threads (None: min(2, CPUs)); results do not depend on it.
+        n_jobs: views processed in parallel (threads; the forest: worker processes; None: min(2, CPUs));
+            results do not depend on it.
         return_predictions: also return the :class:`ViewPredictions` under ``"_predictions"``
             and, under ``"_inner"``, ``{"accuracy", "std"}`` (F, n): the figures each outer fold's
             view was chosen from (the inner CV's; the forest's out-of-bag accuracy, std 0), so a

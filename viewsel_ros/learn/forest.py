@@ -65,7 +65,7 @@ How a node is trained (all nodes of one depth of all trees at once)
       (compiled, :mod:`viewsel_ros.learn.smo`), the rest numpy: the shared Gram matrices, the
       candidates' centred Gram matrices, the region means of the chosen patches, the bookkeeping.
       The trees are grown serially, vectorised over all nodes of a depth; the CV loop grows views in
-      two threads (the compiled SMO lets go of the GIL). Each fold problem is packed to its own
+      worker processes (:mod:`viewsel_ros.evaluate.forest_workers`). Each fold problem is packed to its own
       images before the SMO (:func:`_solve`: fewer entries per step, and the bias's sum over the free
       vectors runs in that order, which a seed's forest depends on to the last bit). A level's arrays are built in chunks of nodes of
       at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest on any thread count).
