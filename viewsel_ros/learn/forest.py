@@ -163,14 +163,6 @@ def gram_bytes(m: int, S: int) -> int:
     return ((S * (S + 1)) // 2) ** 2 * int(m) * int(m) * 4
 
 
-def _square_take(K: np.ndarray, k: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """``K[k[b], idx[b, i], idx[b, j]]`` for every b, i, j: (len(k), w, w) from (nK, N, N), through
-    one flat index (the same numbers as the three broadcast indices, ~1.7x faster)."""
-    N = K.shape[1]
-    flat = (np.asarray(k, dtype=np.intp) * (N * N))[:, None, None] + (idx * N)[:, :, None] + idx[:, None, :]
-    return np.ascontiguousarray(K).reshape(-1)[flat]
-
-
 def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
            tol: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`~viewsel_ros.learn.smo.smo` on the problems' valid entries only.
@@ -184,7 +176,7 @@ def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid:
     P, n = y.shape
     w = max(1, int(valid.sum(axis=1).max(initial=0)))
     order = np.argsort(~valid, axis=1, kind="stable")[:, :w]  # valid entries first, in order
-    Kp = _square_take(K, kof, order)
+    Kp = K[kof[:, None, None], order[:, :, None], order[:, None, :]]
     take = lambda A: np.take_along_axis(A, order, axis=1)  # noqa: E731
     a, b = smo(Kp, np.arange(P), take(y).copy(), take(Cb), take(valid), tol)
     alpha = np.zeros((P, n))
@@ -344,7 +336,7 @@ class _Builder:
         """Raw rectangle Gram matrices of the candidates (B, n_max, n_max) float64 on the node images."""
         Ib = np.repeat(Iidx, P, axis=0)
         if self.K_all is not None:
-            return _square_take(self.K_all, ridf, Ib).astype(np.float64)
+            return self.K_all[ridf[:, None, None], Ib[:, :, None], Ib[:, None, :]].astype(np.float64)
         B, n = Ib.shape
         Kr = np.empty((B, n, n))
         step = max(1, int(_CHUNK_BYTES // (8 * n * self.C * 2)))
@@ -396,15 +388,10 @@ class _Builder:
         mb = np.repeat(mask, P, axis=0)
         Kw = np.einsum("bij,bj->bi", Kr, wnb)
         cc = np.einsum("bi,bi->b", Kw, wnb)
-        raw_nu = np.einsum("bii,bi->b", Kr, wnb)
-        # centred in place: ((Kr - Kw_i) - Kw_j) + cc, the same operations in the same order
-        Kc = Kr
-        Kc -= Kw[:, :, None]
-        Kc -= Kw[:, None, :]
-        Kc += cc[:, None, None]
+        Kc = Kr - Kw[:, :, None] - Kw[:, None, :] + cc[:, None, None]
         Kc *= mb[:, :, None] & mb[:, None, :]
         nu = np.einsum("bii,bi->b", Kc, wnb)
-        okc = nu > 1e-12 * np.maximum(raw_nu, 1e-300)
+        okc = nu > 1e-12 * np.maximum(np.einsum("bii,bi->b", Kr, wnb), 1e-300)
         del Kr, Kw
         nu = np.where(okc, nu, 1.0)
         Kc /= nu[:, None, None]
