@@ -1,10 +1,11 @@
 """Worker processes that grow the forest's views side by side (the CV loop's parallelism for forests).
 
-Two threads grow forests only ~1.25x faster than one on 2 cores: a forest fit is two thirds numpy
-work on small arrays, and the threads queue for the GIL between those calls. Two processes grow
-them ~1.9x faster (each forest takes ~3 % more CPU than alone). So :func:`viewsel_ros.evaluate.cv.run_folds`
-hands a forest decider's views to worker processes instead of threads; the SVM keeps its threads
-(its folds are one batched solve, mostly in the compiled SMO without the GIL).
+Two threads kept only 1.77 of 2 cores busy on ``viewsel evaluate --detector forest`` (611 s): a
+forest fit is two thirds numpy work on small arrays, and the threads queue for the GIL between those
+calls. Two processes keep 1.94-1.96 cores busy (523-535 s), each forest taking ~3 % more CPU than
+alone. So :func:`viewsel_ros.evaluate.cv.run_folds` hands a forest decider's views to worker
+processes instead of threads; the SVM keeps its threads (its folds are one batched solve, mostly in
+the compiled SMO without the GIL).
 
 A worker is ``python -m viewsel_ros.evaluate.forest_workers`` (this module's :func:`main`) started
 with ``subprocess``: it imports this package only, never the caller's ``__main__`` (a
