@@ -260,10 +260,14 @@ def run_folds(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: i
     n = X.shape[1]
     jobs = resolve_jobs(n_jobs)
 
+    # the forest reads float32 maps (and copies float64 ones): no 8-byte copy of a 62720-d map
+    dtype = np.float32 if getattr(decider, "float32", False) else np.float64
+
+    def view(v: int) -> np.ndarray:
+        return np.ascontiguousarray(X[:, v, :], dtype=dtype)
+
     def one(v: int) -> tuple[Any, ...]:
-        # the forest reads float32 maps (and copies float64 ones): no 8-byte copy of a 62720-d map
-        dtype = np.float32 if getattr(decider, "float32", False) else np.float64
-        return decider(np.ascontiguousarray(X[:, v, :], dtype=dtype), labels, y_idx, n_classes, fold_list)
+        return decider(view(v), labels, y_idx, n_classes, fold_list)
 
     out: list[Any] = [None] * n
     spec = getattr(decider, "spec", None)
@@ -279,7 +283,7 @@ def run_folds(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: i
             if progress is not None:
                 progress(finished, n, f"{tag}: {names[v]}")
 
-        out = grow_views(X, labels, y_idx, n_classes, fold_list, spec, jobs, getattr(decider, "tick", None), done)
+        out = grow_views(view, n, labels, y_idx, n_classes, fold_list, spec, jobs, getattr(decider, "tick", None), done)
         return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out]
     with threadpool_limits(limits=1, user_api="blas"):
         if jobs == 1 or n == 1:

@@ -120,13 +120,14 @@ _POOL = _Pool()
 atexit.register(_POOL.close)
 
 
-def grow_views(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
+def grow_views(view: Callable[[int], np.ndarray], n: int, labels: np.ndarray, y_idx: np.ndarray, n_classes: int,
                folds: Sequence[tuple[np.ndarray, np.ndarray]], spec: Mapping[str, Any], jobs: int,
                tick: Callable[[], None] | None, done: Callable[[int], None]) -> list[tuple[list, list, dict]]:
     """Every view's ``forest_decider(**spec)`` outputs, grown in ``jobs`` worker processes.
 
     Args:
-        X: (m, n_views, D) float32 maps (a memory map is read one view at a time).
+        view: view index -> its (m, D) float32 maps (``run_folds``' own, so a memory map is read one
+            view at a time); n: views.
         labels, y_idx, n_classes, folds: as :func:`viewsel_ros.evaluate.cv.run_folds` passes them.
         spec: the decider's keyword arguments (``forest_decider(...).spec``).
         jobs: worker processes (>= 2).
@@ -136,7 +137,6 @@ def grow_views(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: 
     Returns:
         Per view ``(preds, decisions, extra)``, exactly what the decider returns in this process.
     """
-    n = X.shape[1]
     with _POOL.lock:
         job = Path(tempfile.mkdtemp(prefix="viewsel-forest-"))
         try:
@@ -146,12 +146,12 @@ def grow_views(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: 
             for f, (tr, te) in enumerate(folds):
                 arrays[f"tr_{f}"], arrays[f"te_{f}"] = np.asarray(tr, np.int64), np.asarray(te, np.int64)
             np.savez(job / "folds.npz", **arrays)
-            return _run(job, X, n, len(folds), jobs, tick, done)
+            return _run(job, view, n, len(folds), jobs, tick, done)
         finally:
             shutil.rmtree(job, ignore_errors=True)
 
 
-def _run(job: Path, X: np.ndarray, n: int, n_folds: int, jobs: int, tick: Callable[[], None] | None,
+def _run(job: Path, view: Callable[[int], np.ndarray], n: int, n_folds: int, jobs: int, tick: Callable[[], None] | None,
          done: Callable[[int], None]) -> list[tuple[list, list, dict]]:
     out: list[Any] = [None] * n
     todo = list(range(n))
@@ -159,7 +159,7 @@ def _run(job: Path, X: np.ndarray, n: int, n_folds: int, jobs: int, tick: Callab
 
     def dispatch(w: _Worker) -> None:
         v = todo.pop(0)
-        np.save(job / f"X_{v}.npy", np.ascontiguousarray(X[:, v, :], dtype=np.float32))
+        np.save(job / f"X_{v}.npy", view(v))
         w.send(job, v)
         busy.add(w)
 
@@ -220,9 +220,7 @@ def _write(path: Path, result: tuple[list, list, dict]) -> None:
         d[f"heat_cells_{t}"], d[f"heat_proba_{t}"] = cells, proba
     for f, est in enumerate(extra["models"]):
         d.update({f"model_{f}__{key}": v for key, v in est.to_arrays().items()})
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **d)
-    os.replace(tmp, path)
+    np.savez(path, **d)  # read only after the worker says done, so no atomic write is needed
 
 
 def _read(path: Path, n_folds: int) -> tuple[list, list, dict]:
