@@ -18,7 +18,7 @@ NOBLE_BIN := $(NOBLE_VENV)/bin
 NOBLE_STAMP := $(NOBLE_VENV)/.viewsel-installed
 NOBLE_REQS := requirements/noble.txt requirements/ros-wheels.txt requirements/test.txt requirements/sim.txt
 
-$(STAMP): requirements.txt $(filter-out requirements/noble.txt,$(wildcard requirements/*.txt)) setup.py setup.cfg package.xml viewsel_ros/learn/smo_loop.c
+$(STAMP): requirements.txt $(filter-out requirements/noble.txt,$(wildcard requirements/*.txt)) setup.py setup.cfg package.xml $(wildcard viewsel_ros/learn/*.c viewsel_ros/learn/*.h)
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade "pip==26.3" "setuptools==69.5.1" "wheel==0.48.0"
 	$(BIN)/python -m pip install -q -r requirements.txt
@@ -34,7 +34,7 @@ find_py312 = for c in $(if $(PY312),"$(PY312)",python3.12 \
 	  if "$$c" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 12))' >/dev/null 2>&1; then py="$$c"; break; fi; \
 	done
 
-$(NOBLE_STAMP): $(NOBLE_REQS) setup.py setup.cfg package.xml viewsel_ros/learn/smo_loop.c
+$(NOBLE_STAMP): $(NOBLE_REQS) setup.py setup.cfg package.xml $(wildcard viewsel_ros/learn/*.c viewsel_ros/learn/*.h)
 	@py=; $(find_py312); \
 	if [ -z "$$py" ]; then \
 	  echo "make venv-noble: no Python 3.12 found ($(if $(PY312),PY312=$(PY312) is not a working Python 3.12,tried python3.12 on PATH and pyenv's versions/3.12*)); install one (e.g. 'pyenv install 3.12') or run 'make test-noble PY312=/path/to/python3.12'" >&2; \
@@ -63,4 +63,4 @@ bench: venv
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) $(NOBLE_VENV) build install log .pytest_cache viewsel_ros/learn/smo_loop.*.so
+	rm -rf $(VENV) $(NOBLE_VENV) build install log .pytest_cache viewsel_ros/learn/*.so

@@ -18,10 +18,13 @@ setup(
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
         (f"share/{PACKAGE}/models", sorted(glob(f"{PACKAGE}/models/*.onnx") + glob(f"{PACKAGE}/models/NOTICE"))),
     ],
-    # the SVM solver's iterations (viewsel_ros/learn/smo.py): plain C on the CPython API, no numpy headers;
-    # no fused multiply-add, so its arithmetic is the one the solver is specified by, on every CPU
-    ext_modules=[Extension(f"{PACKAGE}.learn.smo_loop", [f"{PACKAGE}/learn/smo_loop.c"],
-                           extra_compile_args=["-O2", "-ffp-contract=off"])],
+    # the SVM solver's iterations (viewsel_ros/learn/smo.py) and the forest's node SVMs (viewsel_ros/learn/forest.py):
+    # plain C on the CPython API, no numpy headers; no fused multiply-add, so their arithmetic is the one the
+    # solver is specified by, on every CPU
+    ext_modules=[Extension(f"{PACKAGE}.learn.{name}", [f"{PACKAGE}/learn/{name}.c"],
+                           depends=[f"{PACKAGE}/learn/smo_core.h", f"{PACKAGE}/learn/pybufs.h"],
+                           extra_compile_args=["-O2", "-ffp-contract=off"])
+                 for name in ("smo_loop", "forest_node")],
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="viewsel_ros maintainers",

@@ -21,7 +21,7 @@ Prints
   5. with ``--align``, the same forest on images aligned by ``viewsel_ros.vision.alignment`` (ECC
      translation to the medoid, cropped to the common area), and the alignment time per image;
   6. with ``--profile``, where a forest fit's CPU time goes (the 10 outer forests of one view as
-     ``evaluate`` fits them: SMO, Gram matrices, integral maps, out-of-bag outputs, the rest).
+     ``evaluate`` fits them: the compiled node SVMs, region means, Gram matrices, out-of-bag outputs, the rest).
 
 ``--commands DIR`` only times ``viewsel evaluate --detector forest`` and ``viewsel train --detector
 forest`` with their defaults (10 x 10 nested) on ``bags/insertion_40``, each in its own process.
@@ -134,7 +134,8 @@ def profile_fits(fm: np.ndarray, labels: np.ndarray, view: int) -> None:
 
         setattr(owner, name, timed)
 
-    wrap(lf, "smo", "SMO (the node SVMs)")
+    wrap(lf, "_node_svms", "node SVMs")
+    wrap(lf, "region_means", "region means")
     wrap(lf, "_rect_grams", "shared rectangle Gram matrices")
     wrap(lf, "integral_maps", "integral maps")
     wrap(lf._Builder, "split_nodes", "split_nodes")
@@ -153,9 +154,10 @@ def profile_fits(fm: np.ndarray, labels: np.ndarray, view: int) -> None:
         for owner, name, f in saved:
             setattr(owner, name, f)
     total = time.process_time() - t0
-    smo = spent["SMO (the node SVMs)"]
-    rows = [("SMO (the node SVMs)", smo),
-            ("split_nodes without SMO (Gram assembly, gains, routing)", spent["split_nodes"] - smo),
+    svms, rm = spent["node SVMs"], spent["region means"]
+    rows = [("node SVMs (compiled: Gram centring, SMO, decisions)", svms),
+            ("region means of the chosen patches", rm),
+            ("split_nodes' numpy (node arrays, gains, Platt, routing)", spent["split_nodes"] - svms - rm),
             ("shared rectangle Gram matrices", spent["shared rectangle Gram matrices"]),
             ("builder set-up without Gram matrices (scaling, integral maps)",
              spent["builder set-up"] - spent["shared rectangle Gram matrices"]),

@@ -270,8 +270,12 @@ def test_solve_shared_grams_plain_and_balanced_match_libsvm() -> None:
     assert np.all(one[0] == 0) and one[1][0] == 1.0  # one label only: alpha 0, b = that label
 
 
-def test_unbuilt_solver_says_how_to_build_it() -> None:
-    """A source tree whose C solver was never compiled fails at import with the command that builds it."""
+@pytest.mark.parametrize("name, importer, what", [
+    ("smo_loop", "viewsel_ros.learn.smo", "the compiled SVM solver"),
+    ("forest_node", "viewsel_ros.learn.forest", "the forest's compiled node SVMs"),
+])
+def test_unbuilt_kernel_says_how_to_build_it(name: str, importer: str, what: str) -> None:
+    """A source tree whose C kernels were never compiled fails at import with the command that builds them."""
     import os
     import subprocess
     import sys
@@ -279,14 +283,14 @@ def test_unbuilt_solver_says_how_to_build_it() -> None:
     code = ("import sys\n"
             "class Unbuilt:\n"
             "    def find_spec(self, name, path=None, target=None):\n"
-            "        if name == 'viewsel_ros.learn.smo_loop':\n"
-            "            raise ImportError('No module named viewsel_ros.learn.smo_loop')\n"
+            f"        if name == 'viewsel_ros.learn.{name}':\n"
+            f"            raise ImportError('No module named viewsel_ros.learn.{name}')\n"
             "sys.meta_path.insert(0, Unbuilt())\n"
-            "import viewsel_ros.learn.smo\n")
+            f"import {importer}\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ), timeout=60)
     assert proc.returncode != 0
     last = proc.stderr.strip().splitlines()[-1]
-    assert "viewsel_ros.learn.smo_loop, the compiled SVM solver (viewsel_ros/learn/smo_loop.c), is not built" in last, last
+    assert f"viewsel_ros.learn.{name}, {what} (viewsel_ros/learn/{name}.c), is not built" in last, last
     assert "make venv" in last and "colcon build" in last, last
 
 

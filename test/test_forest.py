@@ -263,6 +263,60 @@ def test_through_the_cv_loop() -> None:
     assert vp.decision is not None
 
 
+def test_node_kernel_is_a_weighted_balanced_svm_per_fold() -> None:
+    """The compiled node kernel (forest_node.c): a candidate's Gram matrix centred on the node's
+    bootstrap-weighted mean, scaled to unit mean squared norm, plus the ancestors'; per fold
+    scikit-learn's libsvm with the bootstrap counts as sample weights and the classes balanced on
+    them, and its decisions on the held-out images; the refit (fold -1 everywhere) on all images."""
+    from sklearn.svm import SVC
+
+    from viewsel_ros.learn.forest import _node_svms
+
+    r = np.random.default_rng(5)
+    m, n, n_max = 30, 17, 20
+    Z = r.standard_normal((m, 40))
+    Kraw = np.stack([Z @ Z.T, (Z[:, :9] @ Z[:, :9].T)]).astype(np.float32)
+    rows = np.zeros((1, n_max), dtype=np.int64)
+    rows[0, :n] = r.choice(m, n, replace=False)
+    W = np.zeros((1, n_max))
+    W[0, :n] = r.integers(1, 4, n)
+    y = np.where(r.random(n) < 0.45, 1.0, -1.0)
+    fold = np.full((1, n_max), -1)
+    fold[0, :n] = np.arange(n) % 3
+    A = r.standard_normal((n, 2))
+    Ka = np.zeros((1, n_max, n_max))
+    Ka[0, :n, :n] = A @ A.T
+    ypm = np.ones((2, n_max))
+    ypm[:, :n] = y
+    est = DiscriminativeForest(tol=1e-8)
+    oof, nu, ok, alpha, bias = _node_svms(Kraw, np.array([0, 1]), np.array([0, 0]), rows, np.array([n]), W, fold,
+                                          np.array([3]), Ka, ypm, est)
+    assert ok.all() and oof.shape == (2, n_max) and np.all(oof[:, n:] == 0)
+    w = W[0, :n]
+    for b in range(2):
+        K = Kraw[b].astype(np.float64)[np.ix_(rows[0, :n], rows[0, :n])]
+        H = np.eye(n) - np.outer(np.ones(n), w / w.sum())
+        Kc = H @ K @ H.T
+        assert nu[b] == pytest.approx(np.sum(w / w.sum() * np.diag(Kc)), rel=1e-9)
+        Kc = Kc / nu[b] + A @ A.T
+        for f in range(3):
+            tr, te = np.flatnonzero(fold[0, :n] != f), np.flatnonzero(fold[0, :n] == f)
+            pos, neg = w[tr][y[tr] > 0].sum(), w[tr][y[tr] < 0].sum()
+            svc = SVC(kernel="precomputed", C=1.0, tol=1e-8,
+                      class_weight={1.0: (pos + neg) / (2 * pos), -1.0: (pos + neg) / (2 * neg)})
+            svc.fit(Kc[np.ix_(tr, tr)], y[tr], sample_weight=w[tr])
+            ref = svc.decision_function(Kc[np.ix_(te, tr)])
+            np.testing.assert_allclose(oof[b, te], ref, atol=1e-5 * np.abs(ref).max())
+            assert np.all(alpha[b, f, te] == 0)
+    # the refit: one fold holding out none, on every image
+    _, _, _, a1, b1 = _node_svms(Kraw, np.array([1]), np.array([0]), rows, np.array([n]), W, np.full_like(fold, -1),
+                                 np.array([1]), Ka, ypm[1:], est)
+    pos, neg = w[y > 0].sum(), w[y < 0].sum()
+    svc = SVC(kernel="precomputed", C=1.0, tol=1e-8, class_weight={1.0: (pos + neg) / (2 * pos), -1.0: (pos + neg) / (2 * neg)})
+    svc.fit(Kc, y, sample_weight=w)
+    np.testing.assert_allclose(Kc @ (a1[0, 0, :n] * y) + b1[0, 0], svc.decision_function(Kc), atol=1e-5 * 10)
+
+
 def test_rectangle_grams_in_blocks(monkeypatch) -> None:
     """The shared Gram matrices equal brute-force region-mean products, also when built in blocks."""
     import viewsel_ros.learn.forest as forest_mod

@@ -43,10 +43,13 @@ How a node is trained (all nodes of one depth of all trees at once)
       grow with the recording; every image still descends, those outside the subsample by the
       chosen (refitted) SVM's decision, which did not train on them. Forests on <= 128 trials are
       unaffected.
-    * Batched SVMs: every candidate of every open node of every tree is solved in one call of the
-      project's batched SMO (:func:`viewsel_ros.learn.smo.smo`, libsvm's algorithm); bootstrap
-      duplicates are box constraints ``C * count`` (exactly equivalent to repeating the sample),
-      classes are balanced on the weighted counts (``class_weight="balanced"``).
+    * Compiled node SVMs: every candidate of every open node of every tree goes through one call of
+      the forest's node kernel (``viewsel_ros/learn/forest_node.c``, :func:`_node_svms`): its Gram
+      matrix centred and scaled on its node's own images, then its fold SVMs solved by the project's
+      SMO (``smo_core.h``, libsvm's algorithm, the one :func:`viewsel_ros.learn.smo.smo` runs) and
+      their held-out decisions; bootstrap duplicates are box constraints ``C * count`` (exactly
+      equivalent to repeating the sample), classes are balanced on the weighted counts
+      (``class_weight="balanced"``).
     * Honest split scoring and routing (beyond the paper): a linear SVM on ~1280 patch features
       separates the few dozen training images of a node perfectly on *any* patch, so in-sample
       information gain cannot tell patches apart and every child would be pure. Each candidate is
@@ -61,14 +64,13 @@ How a node is trained (all nodes of one depth of all trees at once)
     * The node's class probability (heat maps) is a Platt sigmoid of its decision value, fitted
       on the out-of-fold decisions of the chosen patch.
     * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.3 s of CPU per 100-tree
-      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree), a sixth of it the SMO
-      (compiled, :mod:`viewsel_ros.learn.smo`), the rest numpy: the shared Gram matrices, the
-      candidates' centred Gram matrices, the region means of the chosen patches, the bookkeeping.
-      The trees are grown serially, vectorised over all nodes of a depth; the CV loop grows views in
-      worker processes (:mod:`viewsel_ros.evaluate.forest_workers`). Each fold problem is packed to its own
-      images before the SMO (:func:`_solve`: fewer entries per step, and the bias's sum over the free
-      vectors runs in that order, which a seed's forest depends on to the last bit). A level's arrays are built in chunks of nodes of
-      at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest on any thread count).
+      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree): about a quarter the
+      node kernel (mostly its SMO), a fifth the shared Gram matrices, the rest numpy: channel
+      scaling, integral maps, the chosen patches' region means, gains, bookkeeping. The trees are
+      grown serially, vectorised over all nodes of a depth; the CV loop grows views in worker
+      processes (:mod:`viewsel_ros.evaluate.forest_workers`). A level's arrays are built in chunks
+      of nodes of at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest
+      on any thread count).
     * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
       samples, when pure, when a class present has fewer than 2 distinct images (no held-out
       scoring possible) or when no candidate has a positive gain.
@@ -87,7 +89,8 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 from threadpoolctl import threadpool_limits
 
-from viewsel_ros.learn.smo import platt, smo
+from viewsel_ros.learn import compiled
+from viewsel_ros.learn.smo import platt, warn_unconverged
 from viewsel_ros.errors import ConfigError, DataError
 from viewsel_ros.runtime.forest import (
     FOREST_ARRAYS_FORMAT,
@@ -97,6 +100,8 @@ from viewsel_ros.runtime.forest import (
     integral_maps,
     region_means,
 )
+
+forest_node = compiled("forest_node", "the forest's compiled node SVMs")
 
 __all__ = ["FOREST_ARRAYS_FORMAT", "DiscriminativeForest", "gram_bytes", "rectangles"]
 
@@ -131,7 +136,9 @@ def _rect_grams(Fs: np.ndarray) -> np.ndarray:
     """Raw Gram matrices of the region means of every rectangle: (R, m, m) float32.
 
     ``K[rid, i, j] = <mean_R(Fs_i), mean_R(Fs_j)>`` with the rectangle order of :func:`rectangles`.
-    The (m*S*S)^2 cell Gram matrix is computed in blocks of images (at most ~64 MB at a time).
+    The (m*S*S)^2 cell Gram matrix is computed in blocks of images (at most ~64 MB at a time, and
+    at least 6 blocks): a block of rows i meets only the images j >= its first and the rest is
+    mirrored, which saves about 40 % of the products on a few dozen images.
     """
     m, C, S, _ = Fs.shape
     M = np.ascontiguousarray(Fs.transpose(0, 2, 3, 1)).reshape(m * S * S, C)
@@ -144,44 +151,24 @@ def _rect_grams(Fs: np.ndarray) -> np.ndarray:
     ln = np.asarray([b - a for a, b in ivals], dtype=np.float64)
     inv_area2 = (1.0 / np.square(ln[:, None] * ln[None, :])).reshape(-1).astype(np.float32)
     K = np.empty((nI * nI, m, m), dtype=np.float32)
-    step = max(1, int(_GRAM_BLOCK_BYTES // (4 * 3 * (S * S) ** 2 * m)))
+    step = max(1, min(int(_GRAM_BLOCK_BYTES // (4 * 3 * (S * S) ** 2 * m)), -(-m // 6)))
     for i0 in range(0, m, step):
         i1 = min(m, i0 + step)
-        b = i1 - i0
-        G = M[i0 * S * S:i1 * S * S] @ M.T  # <cell a of image i, cell b of image j>, float32
+        b, r = i1 - i0, m - i0
+        G = M[i0 * S * S:i1 * S * S] @ M[i0 * S * S:].T  # <cell a of image i, cell b of image j >= i0>, float32
         # G[i, ar, ac, j, br, bc] -> (i, j, ac, bc, ar, br): contract (ar, br) with the row intervals ...
-        Gt = G.reshape(b, S, S, m, S, S).transpose(0, 3, 2, 5, 1, 4).reshape(b * m * S * S, S * S)
-        T1 = (Gt @ E).reshape(b * m, S * S, nI)
+        Gt = G.reshape(b, S, S, r, S, S).transpose(0, 3, 2, 5, 1, 4).reshape(b * r * S * S, S * S)
+        T1 = (Gt @ E).reshape(b * r, S * S, nI)
         # ... then (ac, bc) with the column intervals
-        T2 = np.matmul(T1.transpose(0, 2, 1), E).reshape(b, m, nI * nI)  # (i, j, rows x cols)
-        K[:, i0:i1, :] = (T2 * inv_area2).transpose(2, 0, 1)
+        T2 = np.matmul(T1.transpose(0, 2, 1), E).reshape(b, r, nI * nI)  # (i, j, rows x cols)
+        K[:, i0:i1, i0:] = (T2 * inv_area2).transpose(2, 0, 1)
+        K[:, i1:, i0:i1] = K[:, i0:i1, i1:].transpose(0, 2, 1)
     return K
 
 
 def gram_bytes(m: int, S: int) -> int:
     """Bytes of the shared rectangle Gram matrices of m images on an S x S grid (float32)."""
     return ((S * (S + 1)) // 2) ** 2 * int(m) * int(m) * 4
-
-
-def _solve(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
-           tol: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`~viewsel_ros.learn.smo.smo` on the problems' valid entries only.
-
-    A fold problem uses about two thirds of its node's images, a batch pads every node to the
-    largest: each problem is packed to its valid entries (in order; the solver never selects an
-    entry with a zero box, so the iterates are the same) and solved on its own Gram block, which
-    makes every SMO step work on ~30 % fewer entries. Returns ``(alpha, b)`` in the input layout.
-    """
-    kof = np.asarray(kof, dtype=np.intp)
-    P, n = y.shape
-    w = max(1, int(valid.sum(axis=1).max(initial=0)))
-    order = np.argsort(~valid, axis=1, kind="stable")[:, :w]  # valid entries first, in order
-    Kp = K[kof[:, None, None], order[:, :, None], order[:, None, :]]
-    take = lambda A: np.take_along_axis(A, order, axis=1)  # noqa: E731
-    a, b = smo(Kp, np.arange(P), take(y).copy(), take(Cb), take(valid), tol)
-    alpha = np.zeros((P, n))
-    np.put_along_axis(alpha, order, a, axis=1)
-    return alpha, b
 
 
 def _entropy(counts: np.ndarray) -> np.ndarray:
@@ -191,6 +178,32 @@ def _entropy(counts: np.ndarray) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         lg = np.where(p > 0, np.log(np.where(p > 0, p, 1.0)), 0.0)
     return -(p * lg).sum(axis=-1)
+
+
+def _node_svms(Kraw: np.ndarray, gid: np.ndarray, node_of: np.ndarray, rows: np.ndarray, nimg: np.ndarray,
+               W: np.ndarray, fold: np.ndarray, kf: np.ndarray, Ka: np.ndarray, ypm: np.ndarray,
+               est: DiscriminativeForest) -> tuple[np.ndarray, ...]:
+    """Candidates' node SVMs (``viewsel_ros/learn/forest_node.c``, whose header specifies them).
+
+    Candidate b (of node ``node_of[b]``, raw Gram matrix ``Kraw[gid[b]]`` on the node's ``rows``):
+    its Gram matrix centred and scaled on the node's images plus the ancestors' ``Ka``, then one
+    balanced, bootstrap-weighted SVM per fold on the images the fold leaves in (``fold`` -1: never
+    held out). Returns ``(oof, nu, ok, alpha, bias)``: the held-out decisions (B, n_max), the
+    patch scales (B,), non-degenerate patches (B,) bool, dual coefficients (B, kfm, n_max) and
+    intercepts (B, kfm).
+    """
+    B, n_max = ypm.shape
+    J, kfm = rows.shape[0], int(kf.max())
+    i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
+    oof, nu, ok = np.empty((B, n_max)), np.empty(B), np.empty(B, dtype=np.uint8)
+    alpha, bias = np.empty((B, kfm, n_max)), np.empty((B, kfm))
+    left = forest_node.candidates(np.ascontiguousarray(Kraw, dtype=np.float32), i64(gid), i64(node_of), i64(rows),
+                                  i64(nimg), np.ascontiguousarray(W, dtype=np.float64), i64(fold), i64(kf),
+                                  np.ascontiguousarray(Ka, dtype=np.float64), np.ascontiguousarray(ypm, dtype=np.float64),
+                                  float(est.C), float(est.tol), oof, nu, ok, alpha, bias,
+                                  Kraw.shape[0], Kraw.shape[1], B, J, n_max, kfm)
+    warn_unconverged(left, 10_000, est.tol)
+    return oof, nu, ok.astype(bool), alpha, bias
 
 
 class _Builder:
@@ -324,7 +337,9 @@ class _Builder:
             stop, n_max, kfm = start, 0, 0
             while stop < len(cand):
                 n2, k2 = max(n_max, cand[stop]["idx"].size), max(kfm, cand[stop]["kf"])
-                per = P * (n2 * n2 * 8 * (6 + k2) + (n2 * self.C * 8 if self.K_all is None else 0))
+                # the node's ancestor Gram matrix; per candidate its dual coefficients, decisions, targets,
+                # class weights and (without the shared matrices) its own raw Gram matrix
+                per = n2 * n2 * 8 + P * (n2 * 8 * (k2 + 6 + self.k) + (n2 * n2 * 4 if self.K_all is None else 0))
                 if stop > start and (stop + 1 - start) * per > _CHUNK_BYTES:
                     break
                 n_max, kfm, stop = n2, k2, stop + 1
@@ -332,27 +347,31 @@ class _Builder:
             start = stop
         return nxt
 
-    def grams(self, Iidx: np.ndarray, ridf: np.ndarray, P: int) -> np.ndarray:
-        """Raw rectangle Gram matrices of the candidates (B, n_max, n_max) float64 on the node images."""
-        Ib = np.repeat(Iidx, P, axis=0)
+    def gram_source(self, Iidx: np.ndarray, ridf: np.ndarray, P: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The candidates' raw rectangle Gram matrices, as :func:`_node_svms` reads them: ``(Kraw, gid, rows)``,
+        candidate b's matrix being ``Kraw[gid[b]][rows[j], rows[j]]`` on its node j's images.
+
+        With the shared matrices these are ``K_all``, the rectangles and the image indices; else each
+        candidate's matrix on its node's images (padded to ``n_max``) from region means of the scaled maps."""
         if self.K_all is not None:
-            return self.K_all[ridf[:, None, None], Ib[:, :, None], Ib[:, None, :]].astype(np.float64)
-        B, n = Ib.shape
-        Kr = np.empty((B, n, n))
+            return self.K_all, ridf, Iidx
+        J, n = Iidx.shape
+        B = ridf.size
+        Ib = np.repeat(Iidx, P, axis=0)
+        Kr = np.empty((B, n, n), dtype=np.float32)
         step = max(1, int(_CHUNK_BYTES // (8 * n * self.C * 2)))
         for b0 in range(0, B, step):
             b1 = min(B, b0 + step)
             r = np.repeat(self.rects[ridf[b0:b1]], n, axis=0)
             f = region_means(self.IIs, Ib[b0:b1].ravel(), r).reshape(b1 - b0, n, self.C)
             Kr[b0:b1] = np.matmul(f, f.transpose(0, 2, 1))
-        return Kr
+        return Kr, np.arange(B), np.broadcast_to(np.arange(n), (J, n))
 
     def split_nodes(self, cand: list[dict[str, Any]], depth: int) -> list[dict[str, Any]]:
         est, k = self.est, self.k
         P = int(est.n_patches)
         J = len(cand)
         n_max = max(c["idx"].size for c in cand)
-        kfm = max(c["kf"] for c in cand)
         B = J * P
         Iidx = np.zeros((J, n_max), dtype=np.intp)
         mask = np.zeros((J, n_max), dtype=bool)
@@ -379,46 +398,20 @@ class _Builder:
             anc_std.append((am, asd, Az))
             if A.shape[1]:
                 Ka[j, :n, :n] = float(est.ancestor_weight) * (Az @ Az.T)
-        wn = W / W.sum(axis=1, keepdims=True)
-        # candidate Gram matrices (B, n_max, n_max): centred, unit mean squared norm, + ancestors
+        nimg = mask.sum(axis=1)
+        kf = np.asarray([c["kf"] for c in cand])
         ridf = rid.reshape(B)
         Ib = np.repeat(Iidx, P, axis=0)
-        Kr = self.grams(Iidx, ridf, P)
-        wnb = np.repeat(wn, P, axis=0)
         mb = np.repeat(mask, P, axis=0)
-        Kw = np.einsum("bij,bj->bi", Kr, wnb)
-        cc = np.einsum("bi,bi->b", Kw, wnb)
-        Kc = Kr - Kw[:, :, None] - Kw[:, None, :] + cc[:, None, None]
-        Kc *= mb[:, :, None] & mb[:, None, :]
-        nu = np.einsum("bii,bi->b", Kc, wnb)
-        okc = nu > 1e-12 * np.maximum(np.einsum("bii,bi->b", Kr, wnb), 1e-300)
-        del Kr, Kw
-        nu = np.where(okc, nu, 1.0)
-        Kc /= nu[:, None, None]
-        Kc += np.repeat(Ka, P, axis=0)
-        K = Kc
         # targets (B, n_max): +1 for the positive group
-        ycls = self.y[Iidx]  # (J, n_max), padding reads image 0 (masked)
+        ycls = self.y[Iidx]  # (J, n_max), padding reads image 0 (unused)
         ypm = np.where(np.take_along_axis(np.repeat(posg, n_max, axis=1).reshape(J, P, n_max, k),
                                           ycls[:, None, :, None], axis=3)[..., 0], 1.0, -1.0).reshape(B, n_max)
-        ypm = np.where(mb, ypm, 1.0)
-        Wb = np.repeat(W, P, axis=0)
-        foldb = np.repeat(fold, P, axis=0)
-        # out-of-fold problems: (B, kfm) with dummies (no valid entry) where a node has fewer folds
-        valid = mb[:, None, :] & (foldb[:, None, :] != np.arange(kfm)[None, :, None])
-        kfb = np.repeat([c["kf"] for c in cand], P)
-        valid &= (np.arange(kfm)[None, :] < kfb[:, None])[:, :, None]
-        yv = np.broadcast_to(ypm[:, None, :], valid.shape)
-        Cb = self._box(yv, np.broadcast_to(Wb[:, None, :], valid.shape), valid)
-        kof = np.repeat(np.arange(B), kfm)
-        alpha, bias = _solve(K, kof, yv.reshape(-1, n_max), Cb.reshape(-1, n_max), valid.reshape(-1, n_max),
-                             float(est.tol))
-        D = np.einsum("bij,bfj->bfi", K, (alpha * yv.reshape(-1, n_max)).reshape(B, kfm, n_max))
-        D += bias.reshape(B, kfm)[:, :, None]
-        held = mb[:, None, :] & (foldb[:, None, :] == np.arange(kfm)[None, :, None])
-        oof = (D * held).sum(axis=1)  # (B, n_max)
-        del D
+        # every candidate's centred, scaled Gram matrix (+ ancestors) and its out-of-fold SVMs, compiled
+        Kraw, gid, rows = self.gram_source(Iidx, ridf, P)
+        oof, nu, okc, _, _ = _node_svms(Kraw, gid, np.repeat(np.arange(J), P), rows, nimg, W, fold, kf, Ka, ypm, est)
         # information gain of the out-of-fold split on the real classes
+        Wb = np.repeat(W, P, axis=0)
         Yw = self.Y1[Ib] * (Wb * mb)[:, :, None]
         right = (oof > 0) & mb
         cR = np.einsum("bi,bik->bk", right.astype(np.float64), Yw)
@@ -432,10 +425,12 @@ class _Builder:
         if split_j.size == 0:
             return []
         bsel = split_j * P + best[split_j]
-        # refit the chosen patches on all the node's (sampled) images
+        # refit the chosen patches on all the node's (sampled) images: one fold, which holds out none
+        _, _, _, a_all, b_all = _node_svms(Kraw, gid[bsel], split_j, rows, nimg, W, np.full_like(fold, -1),
+                                           np.ones_like(kf), Ka, ypm[bsel], est)
+        a_all, b_all = a_all[:, 0], b_all[:, 0]
         v_all = mb[bsel]
-        Cb_all = self._box(ypm[bsel], Wb[bsel], v_all)
-        a_all, b_all = _solve(K, bsel, ypm[bsel].copy(), Cb_all, v_all, float(est.tol))
+        wn = W / W.sum(axis=1, keepdims=True)
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
         ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []
@@ -482,16 +477,6 @@ class _Builder:
                 anc_c = np.concatenate([anc_n[sel], d[sel][:, None]], axis=1)
                 nxt.append({"node": child, "tree": c["tree"], "idx": idx, "w": w, "anc": anc_c})
         return nxt
-
-    def _box(self, y: np.ndarray, w: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """Balanced, bootstrap-weighted box constraints ``C * w_i * W / (2 W_side(i))`` (0 off ``valid``)."""
-        wv = np.where(valid, w, 0.0)
-        pos = (wv * (y > 0)).sum(axis=-1, keepdims=True)
-        neg = (wv * (y < 0)).sum(axis=-1, keepdims=True)
-        tot = pos + neg
-        with np.errstate(divide="ignore", invalid="ignore"):
-            side = np.where(y > 0, tot / (2.0 * pos), tot / (2.0 * neg))
-            return np.where(valid & np.isfinite(side), float(self.est.C) * wv * side, 0.0)
 
     def arrays(self) -> dict[str, np.ndarray]:
         N, Ns, k = len(self.nodes), len(self.splits), self.k

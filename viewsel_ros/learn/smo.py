@@ -37,12 +37,9 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 from viewsel_ros.errors import ConfigError, DataError
+from viewsel_ros.learn import compiled
 
-try:
-    from viewsel_ros.learn import smo_loop
-except ImportError as exc:  # a source tree that was never built
-    raise ImportError(f"viewsel_ros.learn.smo_loop, the compiled SVM solver (viewsel_ros/learn/smo_loop.c), is not built ({exc}); "
-                      "install the package, which compiles it: `make venv` (pip install -e .) or `colcon build`") from exc
+smo_loop = compiled("smo_loop", "the compiled SVM solver")
 
 __all__ = [
     "as_features_2d",
@@ -156,29 +153,20 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     yv = np.array(y, dtype=np.float64)
     alpha = np.zeros((P, n))
     F = yv.copy()  # F_t = -y_t * gradient_t = y_t - sum_s alpha_s y_s K_ts
-    # the iterations run compiled (viewsel_ros/learn/smo_loop.c, the GIL released), one problem after another
-    left = smo_loop.solve(K, np.ascontiguousarray(kof, dtype=np.int64), yv,
-                      np.ascontiguousarray(Cb, dtype=np.float64), alpha, F, K.shape[0], P, n, float(tol), int(max_iter))
+    rho = np.empty(P)  # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval
+    # the iterations and the bias run compiled (viewsel_ros/learn/smo_core.h, the GIL released), one problem after another
+    left = smo_loop.solve(K, np.ascontiguousarray(kof, dtype=np.int64), yv, np.ascontiguousarray(Cb, dtype=np.float64),
+                          np.ascontiguousarray(valid, dtype=np.uint8), alpha, F, rho, K.shape[0], P, n, float(tol),
+                          int(max_iter))
+    warn_unconverged(left, max_iter, tol)
+    return alpha, -rho
+
+
+def warn_unconverged(left: int, max_iter: int, tol: float) -> None:
+    """The one warning of a batch of SVM problems of which ``left`` stopped at ``max_iter``."""
     if left:
         warnings.warn(f"SVM solver stopped after {max_iter} iterations with {left} problem(s) "
-                      f"not converged to tol={tol}", ConvergenceWarning, stacklevel=3)
-    # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval.
-    yG = -F
-    at_up = alpha >= Cb
-    at_low = alpha <= 0
-    free = valid & ~at_up & ~at_low
-    pos = y > 0
-    nfree = free.sum(axis=1)
-    rho_free = np.where(free, yG, 0.0).sum(axis=1) / np.maximum(nfree, 1)
-    ub_set = valid & ((at_up & ~pos) | (at_low & pos))
-    lb_set = valid & ((at_up & pos) | (at_low & ~pos))
-    ub = np.where(ub_set, yG, np.inf).min(axis=1)
-    lb = np.where(lb_set, yG, -np.inf).max(axis=1)
-    fin_u, fin_l = np.isfinite(ub), np.isfinite(lb)
-    mid = np.where(fin_u & fin_l, 0.5 * (np.where(fin_u, ub, 0.0) + np.where(fin_l, lb, 0.0)),
-                   np.where(fin_u, ub, np.where(fin_l, lb, 0.0)))
-    rho = np.where(nfree > 0, rho_free, mid)
-    return alpha, -rho
+                      f"not converged to tol={tol}", ConvergenceWarning, stacklevel=4)
 
 
 # ----------------------------------------------------------------------------- fast path
