@@ -325,9 +325,10 @@ def test_rectangle_grams_in_blocks(monkeypatch) -> None:
     rects, _ = rectangles(4)
     means = np.stack([Fs[:, :, r0:r1, c0:c1].astype(np.float64).mean(axis=(2, 3)) for r0, r1, c0, c1 in rects])
     brute = np.einsum("ric,rjc->rij", means, means)
-    np.testing.assert_allclose(forest_mod._rect_grams(Fs), brute, rtol=1e-5, atol=1e-5)
+    cells = np.ascontiguousarray(Fs.transpose(0, 2, 3, 1)).reshape(-1, 5)  # channels last, a row per cell
+    np.testing.assert_allclose(forest_mod._rect_grams(cells, 4), brute, rtol=1e-5, atol=1e-5)
     monkeypatch.setattr(forest_mod, "_GRAM_BLOCK_BYTES", 1)  # one image per block
-    np.testing.assert_allclose(forest_mod._rect_grams(Fs), brute, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(forest_mod._rect_grams(cells, 4), brute, rtol=1e-5, atol=1e-5)
 
 
 def test_rectangles_cover_the_grid() -> None:

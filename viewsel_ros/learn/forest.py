@@ -132,16 +132,17 @@ def rectangles(S: int) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([rows, cols], axis=1), iid
 
 
-def _rect_grams(Fs: np.ndarray) -> np.ndarray:
+def _rect_grams(M: np.ndarray, S: int) -> np.ndarray:
     """Raw Gram matrices of the region means of every rectangle: (R, m, m) float32.
 
-    ``K[rid, i, j] = <mean_R(Fs_i), mean_R(Fs_j)>`` with the rectangle order of :func:`rectangles`.
+    ``M``: (m*S*S, C) float32, the cells of m maps on an S x S grid, channels last (row
+    ``(i*S + r)*S + c`` is cell (r, c) of map i). ``K[rid, i, j] = <mean_R(map_i), mean_R(map_j)>``
+    with the rectangle order of :func:`rectangles`.
     The (m*S*S)^2 cell Gram matrix is computed in blocks of images (at most ~64 MB at a time, and
     at least 6 blocks): a block of rows i meets only the images j >= its first and the rest is
     mirrored, which saves about 40 % of the products on a few dozen images.
     """
-    m, C, S, _ = Fs.shape
-    M = np.ascontiguousarray(Fs.transpose(0, 2, 3, 1)).reshape(m * S * S, C)
+    m = M.shape[0] // (S * S)
     ivals = [(a, b) for a in range(S) for b in range(a + 1, S + 1)]
     nI = len(ivals)
     E = np.zeros((S, S, nI), dtype=np.float32)
@@ -217,30 +218,36 @@ class _Builder:
         Y1 = np.zeros((m, k))
         Y1[np.arange(m), y_idx] = 1.0
         self.Y1 = Y1
-        F64 = F.astype(np.float64)
-        mean = F64.mean(axis=(0, 2, 3))
-        var = np.square(F64 - mean[None, :, None, None]).mean(axis=(0, 2, 3))
-        tiny = var <= 1e-12 * max(float(var.max(initial=0.0)), 1e-300)
-        self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
+        # channel statistics over all training cells, and the scaled cells, channels last (one row per cell)
+        Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1))  # (m, S, S, C): contiguous copies from here on
+        X = Fl.reshape(m * S * S, C).astype(np.float64)
         # Centring every channel on its global mean changes no node's centred Gram matrix (a common
         # shift of all feature vectors) but keeps the float32 products free of cancellation.
-        F64 -= mean[None, :, None, None]
-        F64 /= self.scale[None, :, None, None]
-        Fs = F64.astype(np.float32)
-        del F64
+        X -= X.mean(axis=0)
+        var = np.einsum("ij,ij->j", X, X) / X.shape[0]
+        tiny = var <= 1e-12 * max(float(var.max(initial=0.0)), 1e-300)
+        self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
+        X /= self.scale
+        cells = X.astype(np.float32)
+        del X
         self.rects, self.iid = rectangles(S)
         self.nI = (S * (S + 1)) // 2
         # The shared rectangle Gram matrices when they fit the budget (a few dozen to a few hundred
         # trials); else each chunk of candidates gets its Gram matrices from region means of the
         # scaled maps (the same numbers up to float rounding, more work per node, no m^2 memory).
         if gram_bytes(m, S) <= float(est.max_gram_mb) * 2**20:
-            self.K_all: np.ndarray | None = _rect_grams(Fs)
+            self.K_all: np.ndarray | None = _rect_grams(cells, S)
             self.IIs: np.ndarray | None = None
         else:
             self.K_all = None
-            self.IIs = integral_maps(Fs)
-        del Fs
-        self.II = integral_maps(F)  # raw maps: the stored coefficients act on raw region means
+            self.IIs = integral_maps(cells.reshape(m, S, S, C).transpose(0, 3, 1, 2))
+        del cells
+        self.II = integral_maps(Fl.transpose(0, 3, 1, 2))  # raw maps: the stored coefficients act on raw region means
+        del Fl
+        # the same in float32 for the chosen patches' coefficients (stored in float32): half the bytes, so a
+        # few dozen images' integral maps stay in cache (~4x faster gathers); routing and out-of-bag outputs
+        # use the float64 maps, as prediction does
+        self.II32 = self.II.astype(np.float32)
         self.L = int(est.max_depth)
         self.cap = int(est.max_node_samples)
         # output
@@ -440,7 +447,7 @@ class _Builder:
             n = c["idx"].size
             ay = (a_all[q] * ypm[b])[:n]
             r = self.rects[ridf[b]]
-            f = region_means(self.II, c["idx"], np.broadcast_to(r, (n, 4)))  # raw region means (n, C)
+            f = region_means(self.II32, c["idx"], np.broadcast_to(r, (n, 4)))  # raw region means (n, C)
             mu = wn[j, :n] @ f
             coef = (ay @ (f - mu)) / (self.scale ** 2 * nu[b])
             am, asd, Az = anc_std[j]

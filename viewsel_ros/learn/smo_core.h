@@ -26,19 +26,20 @@ static int solve_one(const double *K, Py_ssize_t n, const double *y, const doubl
         up[s] = (char)in_up(a[s], C[s], y[s]);
         low[s] = (char)in_low(a[s], C[s], y[s]);
     }
-    for (long it = 0; it < max_iter; it++) {
-        /* i: the first largest F on I_up; Fmin: the smallest F on I_low (F is finite) */
-        Py_ssize_t i = -1;
-        double Fi = -HUGE_VAL, Fmin = HUGE_VAL;
-        for (s = 0; s < n; s++) {
-            double f = F[s];
-            double fu = up[s] ? f : -HUGE_VAL, fl = low[s] ? f : HUGE_VAL;
-            if (fu > Fi) {
-                i = s;
-                Fi = fu;
-            }
-            Fmin = fl < Fmin ? fl : Fmin;
+    /* i: the first largest F on I_up; Fmin: the smallest F on I_low (F is finite); after the first
+     * step they are found in the same pass that updates F */
+    Py_ssize_t i = -1;
+    double Fi = -HUGE_VAL, Fmin = HUGE_VAL;
+    for (s = 0; s < n; s++) {
+        double f = F[s];
+        double fu = up[s] ? f : -HUGE_VAL, fl = low[s] ? f : HUGE_VAL;
+        if (fu > Fi) {
+            i = s;
+            Fi = fu;
         }
+        Fmin = fl < Fmin ? fl : Fmin;
+    }
+    for (long it = 0; it < max_iter; it++) {
         if (i < 0 || Fmin == HUGE_VAL || !(Fi - Fmin >= tol))
             return 1;
         const double *Ki = K + i * n;
@@ -73,8 +74,19 @@ static int solve_one(const double *K, Py_ssize_t n, const double *y, const doubl
         up[j] = (char)in_up(a[j], Cj, yj);
         low[j] = (char)in_low(a[j], Cj, yj);
         const double *Kj = K + j * n;
-        for (s = 0; s < n; s++)
-            F[s] -= (Ki[s] - Kj[s]) * t;
+        i = -1;
+        Fi = -HUGE_VAL;
+        Fmin = HUGE_VAL;
+        for (s = 0; s < n; s++) {
+            double f = F[s] - (Ki[s] - Kj[s]) * t;
+            F[s] = f;
+            double fu = up[s] ? f : -HUGE_VAL, fl = low[s] ? f : HUGE_VAL;
+            if (fu > Fi) {
+                i = s;
+                Fi = fu;
+            }
+            Fmin = fl < Fmin ? fl : Fmin;
+        }
     }
     return 0;
 }
