@@ -299,6 +299,7 @@ class _Builder:
         est, S, k = self.est, self.S, self.k
         P = int(est.n_patches)
         cand: list[dict[str, Any]] = []
+        two_class = np.tile(np.array([False, True]), (P, 1))  # every patch: classes[1] is the positive group
         for o in open_:
             idx, w = o["idx"], o["w"]
             yl = self.y[idx]
@@ -314,7 +315,7 @@ class _Builder:
             c0 = rng.integers(0, S - ws + 1)
             rid = self.iid[r0, r0 + hs] * self.nI + self.iid[c0, c0 + ws]
             if k == 2:
-                pos_group = np.tile(np.array([False, True]), (P, 1))
+                pos_group = two_class  # read only
             else:
                 pos_group = np.zeros((P, k), dtype=bool)
                 for p in range(P):
