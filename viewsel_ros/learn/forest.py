@@ -244,9 +244,9 @@ class _Builder:
         del cells
         self.II = integral_maps(Fl.transpose(0, 3, 1, 2))  # raw maps: the stored coefficients act on raw region means
         del Fl
-        # the same in float32 for the chosen patches' coefficients (stored in float32): half the bytes, so a
-        # few dozen images' integral maps stay in cache (~4x faster gathers); routing and out-of-bag outputs
-        # use the float64 maps, as prediction does
+        # the same in float32 for the chosen patches' coefficients (stored in float32) and the out-of-bag
+        # outputs: half the bytes, so a few dozen images' integral maps stay in cache (~1.5x faster
+        # gathers); the routing of a big node's other images uses the float64 maps, as prediction does
         self.II32 = self.II.astype(np.float32)
         self.L = int(est.max_depth)
         self.cap = int(est.max_node_samples)
@@ -645,11 +645,13 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         arrays = builder.arrays()
         self._set_runtime({**self._meta(), **arrays})
         if self.oob_score:
-            self._fit_oob(builder.II, y_idx, builder.inbag)
+            self._fit_oob(builder.II32, y_idx, builder.inbag)
         return self
 
     def _fit_oob(self, II: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
-        """Out-of-bag outputs from the training maps' integral images ``II`` (the fit's own)."""
+        """Out-of-bag outputs from the training maps' integral images ``II`` (the fit's own, in float32:
+        ~1.5x faster gathers than float64 on a few dozen images; the decisions move by ~1e-7, the paths not
+        at all on ``bags/insertion_40``)."""
         rt = self.runtime_
         oob = ~inbag.T  # (m, T)
         nodes, _ = rt._paths(II, active=oob)  # only the ~37 % of pairs that count
