@@ -1,9 +1,9 @@
 """Worker processes that grow the forest's views side by side (the CV loop's parallelism for forests).
 
 Two threads kept only 1.77 of 2 cores busy on ``viewsel evaluate --detector forest`` (611 s): a
-forest fit is two thirds numpy work on small arrays, and the threads queue for the GIL between those
-calls. Two processes keep 1.94-1.96 cores busy (523-535 s), each forest taking ~3 % more CPU than
-alone. So :func:`viewsel_ros.evaluate.cv.run_folds` hands a forest decider's views to worker
+forest fit was then two thirds numpy work on small arrays, and the threads queue for the GIL between
+those calls. Two processes keep 1.94-1.96 cores busy (523-535 s; 1.87-1.94 and 323-387 s since the
+node SVMs are compiled), each forest taking ~3 % more CPU than alone. So :func:`viewsel_ros.evaluate.cv.run_folds` hands a forest decider's views to worker
 processes instead of threads; the SVM keeps its threads (its folds are one batched solve, mostly in
 the compiled SMO without the GIL).
 

@@ -198,12 +198,13 @@ def _node_svms(Kraw: np.ndarray, gid: np.ndarray, node_of: np.ndarray, rows: np.
     i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
     oof, nu, ok = np.empty((B, n_max)), np.empty(B), np.empty(B, dtype=np.uint8)
     alpha, bias = np.empty((B, kfm, n_max)), np.empty((B, kfm))
+    max_iter = max(10_000, 100 * n_max)  # smo()'s default
     left = forest_node.candidates(np.ascontiguousarray(Kraw, dtype=np.float32), i64(gid), i64(node_of), i64(rows),
                                   i64(nimg), np.ascontiguousarray(W, dtype=np.float64), i64(fold), i64(kf),
                                   np.ascontiguousarray(Ka, dtype=np.float64), np.ascontiguousarray(ypm, dtype=np.float64),
-                                  float(est.C), float(est.tol), oof, nu, ok, alpha, bias,
+                                  float(est.C), float(est.tol), max_iter, oof, nu, ok, alpha, bias,
                                   Kraw.shape[0], Kraw.shape[1], B, J, n_max, kfm)
-    warn_unconverged(left, 10_000, est.tol)
+    warn_unconverged(left, max_iter, est.tol)
     return oof, nu, ok.astype(bool), alpha, bias
 
 

@@ -18,8 +18,8 @@
  * (the same arithmetic; sums in another order, so forests differ in the last bits: the accuracy
  * before and after, on the same paired 10 x 10 splits, is in the README's forest section).
  *
- * candidates(Kraw, gid, node_of, rows, nimg, W, fold, kf, Ka, ypm, C, tol,
- *            oof, nu, ok, alpha, bias, G, M, B, J, n_max, kfm) -> problems not converged
+ * candidates(Kraw, gid, node_of, rows, nimg, W, fold, kf, Ka, ypm, C, tol, max_iter,
+ *            oof, nu, ok, alpha, bias, G, M, B, J, n_max, kfm) -> problems not converged within max_iter steps
  *   Kraw (G, M, M) float32; gid, node_of (B,) int64; rows, fold (J, n_max) int64; nimg, kf (J,) int64;
  *   W (J, n_max), Ka (J, n_max, n_max), ypm (B, n_max) float64 (targets +-1).
  *   Candidate b belongs to node j = node_of[b], which has nimg[j] images rows[j, :nimg[j]] (indices
@@ -88,7 +88,7 @@ static int centred_gram(const float *Kg, Py_ssize_t M, const int64_t *rows, Py_s
 /* Step 3 for fold f: the SVM on the images with fold != f, its alpha (unpacked) and bias, and the
  * decisions of the held-out images added to oof. Returns 1 if the solver did not converge. */
 static int fold_svm(Py_ssize_t n, const int64_t *fold, int64_t f, const double *W, const double *ypm, double Cpar,
-                    double tol, scratch *s, double *alpha, double *bias, double *oof)
+                    double tol, long max_iter, scratch *s, double *alpha, double *bias, double *oof)
 {
     Py_ssize_t w = 0;
     double pos = 0.0, neg = 0.0;
@@ -116,7 +116,6 @@ static int fold_svm(Py_ssize_t n, const int64_t *fold, int64_t f, const double *
         for (Py_ssize_t v = 0; v < w; v++)
             Kpu[v] = Ki[s->T[v]];
     }
-    long max_iter = 100 * (long)w > 10000 ? 100 * (long)w : 10000;
     int stuck = !solve_one(s->Kp, w, s->y, s->C, s->a, s->F, tol, max_iter, s->up, s->low);
     double b = -smo_rho(w, s->y, s->C, NULL, s->a, s->F);
     *bias = b;
@@ -140,10 +139,11 @@ static PyObject *candidates(PyObject *self, PyObject *args)
 {
     PyObject *oKr, *ogid, *onode, *orows, *onimg, *oW, *ofold, *okf, *oKa, *oy, *ooof, *onu, *ook, *oa, *ob;
     double Cpar, tol;
+    long max_iter;
     Py_ssize_t G, M, B, J, n_max, kfm;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOOOddOOOOOnnnnnn", &oKr, &ogid, &onode, &orows, &onimg, &oW, &ofold, &okf,
-                          &oKa, &oy, &Cpar, &tol, &ooof, &onu, &ook, &oa, &ob, &G, &M, &B, &J, &n_max, &kfm))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOddlOOOOOnnnnnn", &oKr, &ogid, &onode, &orows, &onimg, &oW, &ofold, &okf,
+                          &oKa, &oy, &Cpar, &tol, &max_iter, &ooof, &onu, &ook, &oa, &ob, &G, &M, &B, &J, &n_max, &kfm))
         return NULL;
     if (G < 0 || M < 0 || B < 0 || J < 0 || n_max < 1 || kfm < 1) {
         PyErr_SetString(PyExc_ValueError, "forest_node.candidates: bad sizes");
@@ -217,7 +217,7 @@ static PyObject *candidates(PyObject *self, PyObject *args)
         ok[b] = (unsigned char)centred_gram(Kraw + gid[b] * M * M, M, rows + j * n_max, n, W + j * n_max,
                                             Ka + j * n_max * n_max, n_max, &s, &nu[b]);
         for (Py_ssize_t f = 0; f < kf[j]; f++)
-            left += fold_svm(n, fold + j * n_max, f, W + j * n_max, ypm + b * n_max, Cpar, tol, &s,
+            left += fold_svm(n, fold + j * n_max, f, W + j * n_max, ypm + b * n_max, Cpar, tol, max_iter, &s,
                              alpha + (b * kfm + f) * n_max, bias + b * kfm + f, oof + b * n_max);
     }
     Py_END_ALLOW_THREADS
@@ -229,7 +229,7 @@ done:
 
 static PyMethodDef methods[] = {
     {"candidates", candidates, METH_VARARGS,
-     "candidates(Kraw, gid, node_of, rows, nimg, W, fold, kf, Ka, ypm, C, tol, oof, nu, ok, alpha, bias, "
+     "candidates(Kraw, gid, node_of, rows, nimg, W, fold, kf, Ka, ypm, C, tol, max_iter, oof, nu, ok, alpha, bias, "
      "G, M, B, J, n_max, kfm) -> problems not converged (see the file's header)"},
     {NULL, NULL, 0, NULL},
 };
