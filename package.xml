@@ -13,8 +13,8 @@
        API newer than it is used (timer autostart, rclpy.event_handler, post-set parameter callbacks
        are all in 7.1.1). -->
   <buildtool_depend>python3-setuptools</buildtool_depend>
-  <!-- the compiled SVM solver (viewsel_ros/learn/smo_loop.c, a plain CPython extension): Python's headers
-       and a C compiler (build-essential, on every ROS 2 development machine) -->
+  <!-- the compiled SVM solver and forest node kernel (viewsel_ros/learn/smo_loop.c, forest_node.c, plain
+       CPython extensions): Python's headers and a C compiler (build-essential, on every ROS 2 development machine) -->
   <build_depend>python3-dev</build_depend>
 
   <exec_depend version_gte="7.1.1">rclpy</exec_depend>
