@@ -106,7 +106,7 @@ forest_node = compiled("forest_node", "the forest's compiled node SVMs")
 __all__ = ["FOREST_ARRAYS_FORMAT", "DiscriminativeForest", "gram_bytes", "rectangles"]
 
 _MIN_GAIN = 1e-9
-# Memory of one block of the cell Gram matrix and its contractions in _rect_grams.
+# Memory of one block of a row interval's Gram matrix and its contraction in _rect_grams.
 _GRAM_BLOCK_BYTES = 64 * 2**20
 # Memory of one chunk of a level's batched node arrays (candidate Gram matrices, fold problems).
 _CHUNK_BYTES = 256 * 2**20
@@ -138,11 +138,16 @@ def _rect_grams(M: np.ndarray, S: int) -> np.ndarray:
     ``M``: (m*S*S, C) float32, the cells of m maps on an S x S grid, channels last (row
     ``(i*S + r)*S + c`` is cell (r, c) of map i). ``K[rid, i, j] = <mean_R(map_i), mean_R(map_j)>``
     with the rectangle order of :func:`rectangles`.
-    The (m*S*S)^2 cell Gram matrix is computed in blocks of images (at most ~64 MB at a time, and
-    at least 6 blocks): a block of rows i meets only the images j >= its first and the rest is
-    mirrored, which saves about 40 % of the products on a few dozen images.
+
+    Rows first: for each row interval the cells are summed over its rows, (m*S, C) per interval;
+    the Gram matrix of those sums (a symmetric product, at most ~64 MB at a time: blocks of images
+    beyond) is then contracted with the column intervals. That is S(S+1)/2 products of (m*S)^2
+    entries instead of one of (m*S*S)^2: about half the multiply-adds of the symmetric cell Gram
+    matrix, ~40 % less time on a few dozen images.
     """
     m = M.shape[0] // (S * S)
+    C = M.shape[1]
+    X = M.reshape(m, S, S, C)
     ivals = [(a, b) for a in range(S) for b in range(a + 1, S + 1)]
     nI = len(ivals)
     E = np.zeros((S, S, nI), dtype=np.float32)
@@ -150,20 +155,23 @@ def _rect_grams(M: np.ndarray, S: int) -> np.ndarray:
         E[a:b, a:b, t] = 1.0
     E = E.reshape(S * S, nI)
     ln = np.asarray([b - a for a, b in ivals], dtype=np.float64)
-    inv_area2 = (1.0 / np.square(ln[:, None] * ln[None, :])).reshape(-1).astype(np.float32)
+    inv_area2 = (1.0 / np.square(ln[:, None] * ln[None, :])).astype(np.float32)  # (row interval, column interval)
     K = np.empty((nI * nI, m, m), dtype=np.float32)
-    step = max(1, min(int(_GRAM_BLOCK_BYTES // (4 * 3 * (S * S) ** 2 * m)), -(-m // 6)))
-    for i0 in range(0, m, step):
-        i1 = min(m, i0 + step)
-        b, r = i1 - i0, m - i0
-        G = M[i0 * S * S:i1 * S * S] @ M[i0 * S * S:].T  # <cell a of image i, cell b of image j >= i0>, float32
-        # G[i, ar, ac, j, br, bc] -> (i, j, ac, bc, ar, br): contract (ar, br) with the row intervals ...
-        Gt = G.reshape(b, S, S, r, S, S).transpose(0, 3, 2, 5, 1, 4).reshape(b * r * S * S, S * S)
-        T1 = (Gt @ E).reshape(b * r, S * S, nI)
-        # ... then (ac, bc) with the column intervals
-        T2 = np.matmul(T1.transpose(0, 2, 1), E).reshape(b, r, nI * nI)  # (i, j, rows x cols)
-        K[:, i0:i1, i0:] = (T2 * inv_area2).transpose(2, 0, 1)
-        K[:, i1:, i0:i1] = K[:, i0:i1, i1:].transpose(0, 2, 1)
+    step = max(1, min(m, int(_GRAM_BLOCK_BYTES // (4 * 3 * S * S * m))))  # images per block of the product
+    t = 0
+    for a in range(S):
+        H = np.zeros((m, S, C), dtype=np.float32)
+        for b in range(a + 1, S + 1):
+            H += X[:, b - 1]  # rows a..b-1 summed, per column: (m, S, C)
+            Hm = H.reshape(m * S, C)
+            for i0 in range(0, m, step):
+                i1 = min(m, i0 + step)
+                # <sum of column c of image i, sum of column c' of image j>; one block: the symmetric product
+                G = Hm @ Hm.T if step >= m else Hm[i0 * S:i1 * S] @ Hm.T
+                Gt = G.reshape(i1 - i0, S, m, S).transpose(0, 2, 1, 3).reshape((i1 - i0) * m, S * S)
+                T2 = (Gt @ E).reshape(i1 - i0, m, nI) * inv_area2[t]  # (i, j, column interval)
+                K[t * nI:(t + 1) * nI, i0:i1] = T2.transpose(2, 0, 1)
+            t += 1
     return K
 
 
