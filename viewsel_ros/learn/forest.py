@@ -30,9 +30,10 @@ How a node is trained (all nodes of one depth of all trees at once)
       ``ancestor_weight`` (so one ancestor counts as much as the whole patch block).
     * Shared Gram matrices: with that scaling the Gram matrix of any patch on any set of training
       images is a centred, scaled slice of one raw Gram matrix per rectangle, ``K_R[i, j] =
-      <mean_R(fmap_i), mean_R(fmap_j)>``. All 784 of them come from one (m*S*S) x (m*S*S) product
-      of the cell vectors (a float32 GEMM, ~50 ms for 36 images) contracted with rectangle indicator
-      matrices, so a node's candidate patches cost no feature work at all. (The price: channels are
+      <mean_R(fmap_i), mean_R(fmap_j)>``. All 784 of them come from 28 float32 products, one per
+      row interval, of the cells summed over its rows, each contracted with the column intervals
+      (:func:`_rect_grams`, ~40 ms for 36 images), so a node's candidate patches cost no feature
+      work at all. (The price: channels are
       scaled once per fit, not per node as :class:`~viewsel_ros.learn.svm.SVMDetector` scales its
       features; with a dozen images per node per-node statistics would be noise anyway.) They take
       784 m^2 float32; past ``max_gram_mb`` (2 GiB, ~830 trials) each chunk of candidates gets its
@@ -65,7 +66,7 @@ How a node is trained (all nodes of one depth of all trees at once)
       on the out-of-fold decisions of the chosen patch.
     * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.3 s of CPU per 100-tree
       forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree): about a quarter the
-      node kernel (mostly its SMO), a fifth the shared Gram matrices, the rest numpy: channel
+      node kernel (mostly its SMO), a sixth the shared Gram matrices, the rest numpy: channel
       scaling, integral maps, the chosen patches' region means, gains, bookkeeping. The trees are
       grown serially, vectorised over all nodes of a depth; the CV loop grows views in worker
       processes (:mod:`viewsel_ros.evaluate.forest_workers`). A level's arrays are built in chunks
