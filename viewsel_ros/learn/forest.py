@@ -91,7 +91,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from threadpoolctl import threadpool_limits
 
 from viewsel_ros.learn import compiled
-from viewsel_ros.learn.smo import platt, warn_unconverged
+from viewsel_ros.learn.smo import default_max_iter, platt, warn_unconverged
 from viewsel_ros.errors import ConfigError, DataError
 from viewsel_ros.runtime.forest import (
     FOREST_ARRAYS_FORMAT,
@@ -207,7 +207,7 @@ def _node_svms(Kraw: np.ndarray, gid: np.ndarray, node_of: np.ndarray, rows: np.
     i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
     oof, nu, ok = np.empty((B, n_max)), np.empty(B), np.empty(B, dtype=np.uint8)
     alpha, bias = np.empty((B, kfm, n_max)), np.empty((B, kfm))
-    max_iter = max(10_000, 100 * n_max)  # smo()'s default
+    max_iter = default_max_iter(n_max)
     left = forest_node.candidates(np.ascontiguousarray(Kraw, dtype=np.float32), i64(gid), i64(node_of), i64(rows),
                                   i64(nimg), np.ascontiguousarray(W, dtype=np.float64), i64(fold), i64(kf),
                                   np.ascontiguousarray(Ka, dtype=np.float64), np.ascontiguousarray(ypm, dtype=np.float64),
@@ -396,7 +396,7 @@ class _Builder:
         W = np.zeros((J, n_max))
         fold = np.full((J, n_max), -1, dtype=np.intp)
         Ka = np.zeros((J, n_max, n_max))
-        anc_std = []
+        node_std = []  # per node: normalised bootstrap weights, ancestors' mean, std, standardized values
         rid = np.empty((J, P), dtype=np.intp)
         posg = np.empty((J, P, k), dtype=bool)
         for j, c in enumerate(cand):
@@ -413,7 +413,7 @@ class _Builder:
             asd = np.sqrt(np.maximum(wn @ np.square(A - am), 0.0)) if A.shape[1] else np.zeros(0)
             asd = np.where(asd > 1e-12, asd, np.inf)  # a constant ancestor carries nothing: weight 0
             Az = (A - am) / asd
-            anc_std.append((am, asd, Az))
+            node_std.append((wn, am, asd, Az))
             if A.shape[1]:
                 Ka[j, :n, :n] = float(est.ancestor_weight) * (Az @ Az.T)
         nimg = mask.sum(axis=1)
@@ -448,7 +448,6 @@ class _Builder:
                                            np.ones_like(kf), Ka, ypm[bsel], est)
         a_all, b_all = a_all[:, 0], b_all[:, 0]
         v_all = mb[bsel]
-        wn = W / W.sum(axis=1, keepdims=True)
         # node probabilities: Platt on the out-of-fold decisions of the chosen patch
         ca, cb = platt(oof[bsel], ypm[bsel] > 0, Wb[bsel] * v_all)
         nxt: list[dict[str, Any]] = []
@@ -459,9 +458,9 @@ class _Builder:
             ay = (a_all[q] * ypm[b])[:n]
             r = self.rects[ridf[b]]
             f = region_means(self.II32, c["idx"], np.broadcast_to(r, (n, 4)))  # raw region means (n, C)
-            mu = wn[j, :n] @ f
+            wn, am, asd, Az = node_std[j]
+            mu = wn @ f
             coef = (ay @ (f - mu)) / (self.scale ** 2 * nu[b])
-            am, asd, Az = anc_std[j]
             anc = np.zeros(self.L)
             anc[:depth] = float(est.ancestor_weight) * (ay @ Az) / asd
             inter = float(b_all[q]) - float(mu @ coef) - float(am @ anc[:depth])

@@ -148,7 +148,7 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     """
     P, n = y.shape
     if max_iter is None:
-        max_iter = max(10_000, 100 * n)
+        max_iter = default_max_iter(n)
     K = np.ascontiguousarray(K, dtype=np.float64)
     yv = np.array(y, dtype=np.float64)
     alpha = np.zeros((P, n))
@@ -160,6 +160,11 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
                           int(max_iter))
     warn_unconverged(left, max_iter, tol)
     return alpha, -rho
+
+
+def default_max_iter(n: int) -> int:
+    """The SMO's iteration cap for problems of n entries: smo()'s default and the forest node kernel's."""
+    return max(10_000, 100 * int(n))
 
 
 def warn_unconverged(left: int, max_iter: int, tol: float) -> None:
