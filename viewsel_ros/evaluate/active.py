@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 from sklearn.model_selection import StratifiedKFold
-from threadpoolctl import threadpool_limits
 
 from viewsel_ros.errors import ConfigError, DataError
+from viewsel_ros.learn import one_blas_thread
 from viewsel_ros.learn.active import ActiveSelector, majority_correct
 from viewsel_ros.learn.mode import select_mode
 from viewsel_ros.learn.risk import (
@@ -221,7 +221,7 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     calib_dec = None if cal is None else _oof_arrays(cal, len(cal), preds, decs, len(splits), loc, m)[1][0]
     inp = _selector_inputs(pred_in, dec_in, y_idx, calib_dec)
     sel = _selector(selector_params)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=pred_in, oof_proba=inp["proba"])
     info = {"correct": majority_correct(inp["correct"]), "static_rank": inp["static_rank"], "calib_a": inp["calib_a"],
             "calib_b": inp["calib_b"], "folds": k, "y_idx": y_idx, "oof_pred": pred_in, "oof_proba": inp["proba"]}
@@ -240,7 +240,7 @@ def _fit_active_forest(A: np.ndarray, Xi: np.ndarray, labels: np.ndarray, y_idx:
                         [f"view {v}" for v in range(n)], None, "forest", n_jobs)
     inp = oob_inputs(np.stack([e["oob"][0] for e in extras], axis=1), y_idx)
     sel = _selector(selector_params)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=inp["pred"], oof_proba=inp["proba"])
     info = {"correct": inp["correct"][0], "static_rank": inp["static_rank"], "folds": 0,
             "forests": [e["models"][0] for e in extras], "oob_filled": int(sum(e["oob_filled"] for e in extras)),
@@ -729,7 +729,7 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         return out
 
     results: list[dict[str, Any] | None] = [None] * F
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         for f in range(F):
             results[f] = one_fold(f)
             if progress is not None:

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 from sklearn.model_selection import RepeatedStratifiedKFold
-from threadpoolctl import threadpool_limits
 
 from viewsel_ros.errors import ConfigError, DataError
+from viewsel_ros.learn import one_blas_thread
 from viewsel_ros.progress import Progress
 from viewsel_ros.evaluate.deciders import (
     detector_tag,
@@ -285,7 +285,7 @@ def run_folds(X: np.ndarray, labels: np.ndarray, y_idx: np.ndarray, n_classes: i
 
         out = grow_views(view, n, labels, y_idx, n_classes, fold_list, spec, jobs, getattr(decider, "tick", None), done)
         return [o[0] for o in out], [o[1] for o in out], [o[2] for o in out]
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         if jobs == 1 or n == 1:
             for v in range(n):
                 out[v] = one(v)

@@ -244,10 +244,9 @@ def _read(path: Path, n_folds: int) -> tuple[list, list, dict]:
 # -- the worker
 def main() -> int:
     """A worker's loop (see the module doc): jobs from stdin, results in the job's directory."""
-    from threadpoolctl import threadpool_limits
-
     from viewsel_ros.errors import ViewselError
     from viewsel_ros.evaluate.deciders import forest_decider
+    from viewsel_ros.learn import one_blas_thread
 
     proto = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)  # whatever else writes to stdout goes to stderr: the protocol stays clean
@@ -274,7 +273,7 @@ def main() -> int:
                                    int(meta["k"]), folds)}
             decide, labels, y_idx, k, folds = jobs[str(job)]
             X2 = np.load(job / f"X_{v}.npy", allow_pickle=False)
-            with threadpool_limits(limits=1, user_api="blas"):
+            with one_blas_thread():
                 result = decide(X2, labels, y_idx, k, folds)
             _write(job / f"out_{v}.npz", result)
             say(done=v)

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
+from contextlib import AbstractContextManager
 from types import ModuleType
+from typing import Any
+
+from threadpoolctl import ThreadpoolController
 
 
 def compiled(name: str, what: str) -> ModuleType:
@@ -14,3 +19,19 @@ def compiled(name: str, what: str) -> ModuleType:
     except ImportError as exc:
         raise ImportError(f"viewsel_ros.learn.{name}, {what} (viewsel_ros/learn/{name}.c), is not built ({exc}); "
                           "install the package, which compiles it: `make venv` (pip install -e .) or `colcon build`") from exc
+
+
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    import scipy.linalg  # noqa: F401  (scipy's own BLAS, loaded by scikit-learn anyway: under control too)
+
+    return ThreadpoolController()
+
+
+def one_blas_thread() -> AbstractContextManager[Any]:
+    """A context in which the BLAS libraries run on one thread (threadpoolctl).
+
+    The libraries are enumerated once per process: ``threadpool_limits`` does it on every call (~3 ms,
+    about 1.5 % of a forest fit). Used wherever results must not depend on the thread count (the
+    forest's Gram products) or the caller parallelises already (views in workers, folds in threads)."""
+    return _blas_controller().limit(limits=1, user_api="blas")

@@ -88,9 +88,8 @@ from typing import Any
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
-from threadpoolctl import threadpool_limits
 
-from viewsel_ros.learn import compiled
+from viewsel_ros.learn import compiled, one_blas_thread
 from viewsel_ros.learn.smo import default_max_iter, platt, warn_unconverged
 from viewsel_ros.errors import ConfigError, DataError
 from viewsel_ros.runtime.forest import (
@@ -99,7 +98,9 @@ from viewsel_ros.runtime.forest import (
     as_fmaps,
     check_forest_arrays,
     integral_maps,
+    patch_decisions,
     region_means,
+    region_sums,
 )
 
 forest_node = compiled("forest_node", "the forest's compiled node SVMs")
@@ -229,8 +230,14 @@ class _Builder:
         Y1[np.arange(m), y_idx] = 1.0
         self.Y1 = Y1
         # channel statistics over all training cells, and the scaled cells, channels last (one row per cell)
-        Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1))  # (m, S, S, C): contiguous copies from here on
-        X = Fl.reshape(m * S * S, C).astype(np.float64)
+        Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1), dtype=np.float64)  # (m, S, S, C), one copy
+        # raw maps' integral images: the stored coefficients act on raw region means
+        self.II = integral_maps(Fl.transpose(0, 3, 1, 2))
+        # the same in float32 for the chosen patches' coefficients (stored in float32) and the out-of-bag
+        # outputs: half the bytes, so a few dozen images' integral maps stay in cache (~1.5x faster
+        # gathers); the routing of a big node's other images uses the float64 maps, as prediction does
+        self.II32 = self.II.astype(np.float32)
+        X = Fl.reshape(m * S * S, C)  # scaled in place from here on
         # Centring every channel on its global mean changes no node's centred Gram matrix (a common
         # shift of all feature vectors) but keeps the float32 products free of cancellation.
         X -= X.mean(axis=0)
@@ -239,7 +246,7 @@ class _Builder:
         self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
         X /= self.scale
         cells = X.astype(np.float32)
-        del X
+        del X, Fl
         self.rects, self.iid = rectangles(S)
         self.nI = (S * (S + 1)) // 2
         # The shared rectangle Gram matrices when they fit the budget (a few dozen to a few hundred
@@ -252,12 +259,6 @@ class _Builder:
             self.K_all = None
             self.IIs = integral_maps(cells.reshape(m, S, S, C).transpose(0, 3, 1, 2))
         del cells
-        self.II = integral_maps(Fl.transpose(0, 3, 1, 2))  # raw maps: the stored coefficients act on raw region means
-        del Fl
-        # the same in float32 for the chosen patches' coefficients (stored in float32) and the out-of-bag
-        # outputs: half the bytes, so a few dozen images' integral maps stay in cache (~1.5x faster
-        # gathers); the routing of a big node's other images uses the float64 maps, as prediction does
-        self.II32 = self.II.astype(np.float32)
         self.L = int(est.max_depth)
         self.cap = int(est.max_node_samples)
         # output
@@ -457,10 +458,12 @@ class _Builder:
             n = c["idx"].size
             ay = (a_all[q] * ypm[b])[:n]
             r = self.rects[ridf[b]]
-            f = region_means(self.II32, c["idx"], np.broadcast_to(r, (n, 4)))  # raw region means (n, C)
+            # the raw region means' weighted mean mu and sum(ay f) (= ay (f - mu): sum(ay) = 0, the SVM's
+            # equality constraint), both from the rectangle sums in one product
+            f, area = region_sums(self.II32, c["idx"], np.broadcast_to(r, (n, 4)))
             wn, am, asd, Az = node_std[j]
-            mu = wn @ f
-            coef = (ay @ (f - mu)) / (self.scale ** 2 * nu[b])
+            mu, coef = (np.stack([wn, ay]) @ f) / float(area[0])
+            coef /= self.scale ** 2 * nu[b]
             anc = np.zeros(self.L)
             anc[:depth] = float(est.ancestor_weight) * (ay @ Az) / asd
             inter = float(b_all[q]) - float(mu @ coef) - float(am @ anc[:depth])
@@ -477,8 +480,8 @@ class _Builder:
                 rest = np.ones(idx_n.size, dtype=bool)
                 rest[c["sub"]] = False
                 ir = idx_n[rest]
-                fr = region_means(self.II, ir, np.broadcast_to(r, (ir.size, 4)))
-                dr = fr @ coef.astype(np.float32).astype(np.float64) + inter
+                dr = patch_decisions(self.II, ir, np.broadcast_to(r, (ir.size, 4)),
+                                     np.broadcast_to(coef.astype(np.float32), (ir.size, self.C)), inter)
                 if depth:
                     dr += anc_n[rest] @ anc[:depth]
                 d_all = np.empty(idx_n.size)
@@ -643,7 +646,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         # BLAS on one thread: the Gram products then round the same way on every machine load, so a
         # seed gives the same forest whatever threads the caller allows (and the CV loop runs views
         # in parallel anyway).
-        with threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             builder = _Builder(self, F, y_idx.astype(np.intp), classes.size)
             builder.grow(rngs)
         self.classes_ = classes

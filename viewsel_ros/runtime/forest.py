@@ -56,7 +56,9 @@ __all__ = [
     "as_fmaps",
     "check_forest_arrays",
     "integral_maps",
+    "patch_decisions",
     "region_means",
+    "region_sums",
 ]
 
 #: ``format`` entry of a forest's arrays.
@@ -138,22 +140,44 @@ def integral_maps(fmaps: np.ndarray) -> np.ndarray:
     return out
 
 
-def region_means(II: np.ndarray, rows: np.ndarray, rects: np.ndarray) -> np.ndarray:
-    """Channel averages of rectangles: ``fmaps[rows[q], :, r0:r1, c0:c1].mean((1, 2))`` for every q.
+def region_sums(II: np.ndarray, rows: np.ndarray, rects: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Channel sums of rectangles and their areas: ``(sums, area)``, ``sums[q]`` =
+    ``fmaps[rows[q], :, r0:r1, c0:c1].sum((1, 2))`` in ``II``'s dtype (q, C) and ``area`` (q,) int.
 
     Args:
         II: (n, S+1, S+1, C) integral images (:func:`integral_maps`).
         rows: (q,) image index of each rectangle.
         rects: (q, 4) ``[r0, r1, c0, c1]`` (ends exclusive).
-
-    Returns:
-        (q, C) float64.
     """
+    n, S1, _, C = II.shape
     rows = np.asarray(rows, dtype=np.intp)
     rc = np.asarray(rects, dtype=np.intp)
     r0, r1, c0, c1 = rc[:, 0], rc[:, 1], rc[:, 2], rc[:, 3]
-    s = II[rows, r1, c1] - II[rows, r0, c1] - II[rows, r1, c0] + II[rows, r0, c0]
-    return s / ((r1 - r0) * (c1 - c0)).astype(np.float64)[:, None]
+    # the four corners as rows of the flattened maps: one index array per corner (`take` on one axis
+    # is ~2x faster than indexing three)
+    flat = II.reshape(n * S1 * S1, C)
+    top, bottom = (rows * S1 + r0) * S1, (rows * S1 + r1) * S1
+    s = flat.take(bottom + c1, axis=0)
+    s -= flat.take(top + c1, axis=0)
+    s -= flat.take(bottom + c0, axis=0)
+    s += flat.take(top + c0, axis=0)
+    return s, (r1 - r0) * (c1 - c0)
+
+
+def patch_decisions(II: np.ndarray, rows: np.ndarray, rects: np.ndarray, coef: np.ndarray,
+                    intercept: np.ndarray | float) -> np.ndarray:
+    """A split's decision without its ancestors' terms, ``coef[q] . mean_R(fmaps[rows[q]]) + intercept[q]``
+    (q,) float64, for the rectangles ``rects`` (arguments as :func:`region_sums`; ``coef`` (q, C) as
+    stored, float32). The mean's division comes after the dot product: one pass over (q, C) less."""
+    f, area = region_sums(II, rows, rects)
+    return np.einsum("qc,qc->q", f, coef, dtype=np.float64) / area + intercept
+
+
+def region_means(II: np.ndarray, rows: np.ndarray, rects: np.ndarray) -> np.ndarray:
+    """Channel averages of rectangles: ``fmaps[rows[q], :, r0:r1, c0:c1].mean((1, 2))`` for every q,
+    (q, C) float64 (arguments as :func:`region_sums`)."""
+    s, area = region_sums(II, rows, rects)
+    return s / area.astype(np.float64)[:, None]
 
 
 # ----------------------------------------------------------------------------- arrays
@@ -347,8 +371,7 @@ class ForestRuntime:
             if ii.size == 0:
                 break
             sp = s[ii, tt]
-            f = region_means(II, ii, self.rect[sp])
-            d = np.einsum("qc,qc->q", f, self.coef[sp], dtype=np.float64) + self.intercept[sp]
+            d = patch_decisions(II, ii, self.rect[sp], self.coef[sp], self.intercept[sp])
             if j:
                 d += np.einsum("qa,qa->q", dec[ii, tt, :j], self.anc_coef[sp, :j])
             dec[ii, tt, j] = d
