@@ -135,13 +135,12 @@ def profile_fits(fm: np.ndarray, labels: np.ndarray, view: int) -> None:
         setattr(owner, name, timed)
 
     wrap(lf, "_node_svms", "node SVMs")
-    wrap(lf, "region_means", "region means")
+    wrap(lf, "region_sums", "region sums")
     wrap(lf, "_rect_grams", "shared rectangle Gram matrices")
-    wrap(lf, "integral_maps", "integral maps")
     wrap(lf._Builder, "split_nodes", "split_nodes")
+    wrap(lf.ForestMaps, "__init__", "maps")
     wrap(lf._Builder, "__init__", "builder set-up")
     wrap(lf.DiscriminativeForest, "_fit_oob", "out-of-bag outputs")
-    wrap(lf.DiscriminativeForest, "fit", "fit")
     wrap(rf.ForestRuntime, "predict_proba", "test predictions")
     y_idx = np.searchsorted(np.unique(labels), labels)
     splits = make_splits(labels, folds=10, repeats=1, seed=0)
@@ -154,13 +153,13 @@ def profile_fits(fm: np.ndarray, labels: np.ndarray, view: int) -> None:
         for owner, name, f in saved:
             setattr(owner, name, f)
     total = time.process_time() - t0
-    svms, rm = spent["node SVMs"], spent["region means"]
+    svms, rm = spent["node SVMs"], spent["region sums"]
     rows = [("node SVMs (compiled: Gram centring, SMO, decisions)", svms),
-            ("region means of the chosen patches", rm),
+            ("rectangle sums of the chosen patches", rm),
             ("split_nodes' numpy (node arrays, gains, Platt, routing)", spent["split_nodes"] - svms - rm),
-            ("shared rectangle Gram matrices", spent["shared rectangle Gram matrices"]),
-            ("builder set-up without Gram matrices (scaling, integral maps)",
-             spent["builder set-up"] - spent["shared rectangle Gram matrices"]),
+            ("the view's rectangle Gram matrices (once for the 10 forests)", spent["shared rectangle Gram matrices"]),
+            ("the view's integral maps and centred cells (once)", spent["maps"] - spent["shared rectangle Gram matrices"]),
+            ("builder set-up", spent["builder set-up"]),
             ("out-of-bag outputs", spent["out-of-bag outputs"]),
             ("test predictions", spent["test predictions"])]
     rows.append(("the rest (levels' bookkeeping, arrays)", total - sum(v for _, v in rows)))

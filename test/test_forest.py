@@ -88,7 +88,7 @@ def test_a_tree_finds_the_planted_patch(data, seed: int) -> None:
 
 def test_root_split_is_libsvm_on_the_normalised_patch(data) -> None:
     """The stored root classifier = scikit-learn's libsvm on the patch features as the module doc
-    defines them (channel-scaled region means, centred, unit mean squared norm), balanced, C = 1."""
+    defines them (raw region means, centred, unit mean squared norm), balanced, C = 1."""
     from sklearn.svm import SVC
 
     X, y, Xt, _ = data
@@ -98,7 +98,7 @@ def test_root_split_is_libsvm_on_the_normalised_patch(data) -> None:
     r0, r1, c0, c1 = rt.rect[s]
 
     def feats(A: np.ndarray) -> np.ndarray:
-        return A[:, :, r0:r1, c0:c1].astype(np.float64).mean(axis=(2, 3)) / f.channel_scale_
+        return A[:, :, r0:r1, c0:c1].astype(np.float64).mean(axis=(2, 3))
 
     G = feats(X)
     mu = G.mean(axis=0)

@@ -118,3 +118,21 @@ def test_an_unguarded_script_is_not_run_again(tmp_path) -> None:
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.splitlines() == ["top level ran", "same True"], (proc.stdout, proc.stderr[-2000:])
+
+
+def test_workers_import_the_callers_package_not_the_working_directorys(tmp_path, monkeypatch) -> None:
+    """Run from a directory that holds another (here: broken) ``viewsel_ros``: the workers still
+    import the caller's package (``python -P``: the working directory is not put on sys.path)."""
+    other = tmp_path / "viewsel_ros"
+    other.mkdir()
+    (other / "__init__.py").write_text('raise ImportError("the checkout in the working directory was imported")\n')
+    X, y, y_idx = three_views()
+    folds = list(make_splits(y, folds=3, repeats=1, seed=1))
+    decider = forest_decider(forest_settings({"n_estimators": 3}, 0))
+    serial = run_folds(X, y, y_idx, 2, folds, decider, ["a", "b", "c"], None, "forest", 1)
+    forest_workers._POOL.close()  # workers started from here on
+    monkeypatch.chdir(tmp_path)
+    two = run_folds(X, y, y_idx, 2, folds, decider, ["a", "b", "c"], None, "forest", 2)
+    for v in range(3):
+        for f in range(3):
+            np.testing.assert_array_equal(two[1][v][f], serial[1][v][f])

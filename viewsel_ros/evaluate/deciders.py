@@ -136,7 +136,7 @@ def forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat_
     ``random_state`` itself (the model a bundle stores), otherwise fold f with
     :func:`forest_fold_seed`.
     """
-    from viewsel_ros.learn.forest import DiscriminativeForest
+    from viewsel_ros.learn.forest import DiscriminativeForest, ForestMaps
 
     base = {k: v for k, v in settings.items() if k not in ("random_state", "oob_score")}
     rs = int(settings["random_state"])
@@ -145,6 +145,9 @@ def forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat_
     def forest(X2, labels, y_idx, k, folds):
         preds, decs = [], []
         extra: dict[str, Any] = {"oob": [], "proba": [], "oob_filled": 0, "heat": {}, "models": []}
+        # the view's maps prepared once (integral images, rectangle Gram matrices): every fold's forest
+        # takes its training rows from them
+        maps = ForestMaps(X2, base["grid_size"], base["max_gram_mb"], where="forest cross-validation")
         for f, (tr, te) in enumerate(folds):
             counts = np.bincount(y_idx[tr], minlength=k)
             if counts.min() < 2:
@@ -154,7 +157,7 @@ def forest_decider(settings: Mapping[str, Any], *, all_data: bool = False, heat_
                                 "splits on held-out trials and needs >= 2 of every class",
                                 "record more trials of that class, or use fewer --folds")
             seed = rs if all_data else forest_fold_seed(rs, f)
-            est = DiscriminativeForest(**base, oob_score=True, random_state=seed).fit(X2[tr], labels[tr])
+            est = DiscriminativeForest(**base, oob_score=True, random_state=seed).fit(maps.take(tr), labels[tr])
             oob = np.array(est.oob_decision_function_, dtype=np.float64)
             miss = ~np.isfinite(oob).all(axis=1)
             if miss.any():

@@ -62,7 +62,9 @@ class _Worker:
         env = dict(os.environ)  # LD_LIBRARY_PATH and the rest kept as they are
         env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
         env.setdefault("OMP_NUM_THREADS", "1")
-        self.proc = subprocess.Popen([sys.executable, "-m", _MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        # -P: the working directory is not put first on sys.path (`-m` does that), so a worker imports
+        # the caller's package (PYTHONPATH above), never another checkout the caller happens to run in
+        self.proc = subprocess.Popen([sys.executable, "-P", "-m", _MODULE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                      env=env, start_new_session=True, text=True, bufsize=1)
         self.view: int | None = None
         threading.Thread(target=self._read, args=(lines,), daemon=True).start()

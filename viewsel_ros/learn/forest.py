@@ -23,22 +23,24 @@ Patch features: region-averaged backbone activations (chosen)
     the map from the backbone anyway. So the activations are the forest's features.
 
 How a node is trained (all nodes of one depth of all trees at once)
-    * Channel scaling: every channel is divided by its std over all training images and cells
-      (computed once per fit); the patch features of a node are centred on the node's (bootstrap
-      weighted) mean and scaled by one number per patch so that their mean squared norm is 1;
-      each ancestor decision value is standardized on the node's samples and weighted by
-      ``ancestor_weight`` (so one ancestor counts as much as the whole patch block).
-    * Shared Gram matrices: with that scaling the Gram matrix of any patch on any set of training
-      images is a centred, scaled slice of one raw Gram matrix per rectangle, ``K_R[i, j] =
-      <mean_R(fmap_i), mean_R(fmap_j)>``. All 784 of them come from 28 float32 products, one per
-      row interval, of the cells summed over its rows, each contracted with the column intervals
-      (:func:`_rect_grams`, ~40 ms for 36 images), so a node's candidate patches cost no feature
-      work at all. (The price: channels are
-      scaled once per fit, not per node as :class:`~viewsel_ros.learn.svm.SVMDetector` scales its
-      features; with a dozen images per node per-node statistics would be noise anyway.) They take
-      784 m^2 float32; past ``max_gram_mb`` (2 GiB, ~830 trials) each chunk of candidates gets its
-      Gram matrices from region means of the scaled maps instead (the same numbers up to float
-      rounding, ``test/test_forest_scale.py``), so no trial count is refused.
+    * Patch features and their scaling: a patch's features are the raw region means, centred on
+      the node's (bootstrap weighted) mean and scaled by one number per patch so that their mean
+      squared norm is 1; each ancestor decision value is standardized on the node's samples and
+      weighted by ``ancestor_weight`` (so one ancestor counts as much as the whole patch block).
+      Channels are not rescaled: dividing each by its std over the training cells (the rule
+      before issue 13's shared matrices) was 1.0 +- 0.4 points *less* accurate over the views
+      (``bags/insertion_40``, 10 x 10 paired, static and active nested within noise) and made every
+      fit's Gram matrices its own.
+    * Shared Gram matrices: the Gram matrix of any patch on any set of images is then a centred,
+      scaled slice of one raw Gram matrix per rectangle, ``K_R[i, j] = <mean_R(fmap_i),
+      mean_R(fmap_j)>``. All 784 of them come from 28 float32 products, one per row interval, of
+      the cells summed over its rows, each contracted with the column intervals (:func:`_rect_grams`,
+      ~40 ms for 36 images), so a node's candidate patches cost no feature work at all, and
+      :class:`ForestMaps` computes them once for all the folds of a cross-validation (each fold's
+      forest reads its training rows). They take 784 m^2 float32; past ``max_gram_mb`` (2 GiB,
+      ~830 trials) each chunk of candidates gets its Gram matrices from region means of the cells
+      instead (the same numbers up to float rounding, ``test/test_forest_scale.py``), so no trial
+      count is refused.
     * Big nodes: a node with more than ``max_node_samples`` distinct images trains and scores its
       candidates on a random subsample of that many (topped up to 2 per class), so its SVMs do not
       grow with the recording; every image still descends, those outside the subsample by the
@@ -105,7 +107,7 @@ from viewsel_ros.runtime.forest import (
 
 forest_node = compiled("forest_node", "the forest's compiled node SVMs")
 
-__all__ = ["FOREST_ARRAYS_FORMAT", "DiscriminativeForest", "gram_bytes", "rectangles"]
+__all__ = ["FOREST_ARRAYS_FORMAT", "DiscriminativeForest", "ForestMaps", "gram_bytes", "rectangles"]
 
 _MIN_GAIN = 1e-9
 # Memory of one block of a row interval's Gram matrix and its contraction in _rect_grams.
@@ -191,6 +193,65 @@ def _entropy(counts: np.ndarray) -> np.ndarray:
     return -(p * lg).sum(axis=-1)
 
 
+class ForestMaps:
+    """Feature maps prepared once for many forest fits (the folds of a cross-validation).
+
+    Holds, for all m maps: the raw maps' integral images (float64, and float32 for the chosen
+    patches' coefficients and the out-of-bag outputs) and the shared rectangle Gram matrices of the
+    cells (:func:`_rect_grams`; past ``max_gram_mb``, the cells' integral images instead, from which
+    each node's candidates get theirs). A forest's fit depends on its images only through these,
+    so :meth:`take` gives a training part without any feature work: it indexes the same arrays.
+    :meth:`DiscriminativeForest.fit` accepts either maps or a ``ForestMaps`` (as scikit-learn's SVC
+    accepts a precomputed kernel); it prepares arrays itself.
+
+    The cells are centred on the mean over all m maps before the float32 products: that changes no
+    node's centred Gram matrix (a common shift of all feature vectors), only the rounding, and keeps
+    the products free of cancellation.
+
+    Args:
+        X: (m, C, S, S) maps, or flattened (m, C*S*S) with ``grid_size`` = S.
+        grid_size: S of flattened maps.
+        max_gram_mb: memory (MiB) the shared Gram matrices may take (``784 m^2`` float32 on 7x7).
+    """
+
+    def __init__(self, X: Any, grid_size: int = 7, max_gram_mb: float = 2048.0, where: str = "ForestMaps") -> None:
+        F, _ = as_fmaps(X, int(grid_size), where=where)
+        if np.ndim(X) in (1, 3):
+            raise DataError(where, "got the map of a single image", "pass (m, C, S, S) maps of m >= 4 trials")
+        m, C, S, _ = F.shape
+        self.n_channels, self.grid_size, self.max_gram_mb = int(C), int(S), float(max_gram_mb)
+        Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1), dtype=np.float64)  # (m, S, S, C), one copy
+        # raw maps' integral images: the stored coefficients act on raw region means
+        self.II = integral_maps(Fl.transpose(0, 3, 1, 2))
+        # the same in float32 for the chosen patches' coefficients (stored in float32) and the out-of-bag
+        # outputs: half the bytes, so a few dozen images' integral maps stay in cache (~1.5x faster
+        # gathers); the routing of a big node's other images uses the float64 maps, as prediction does
+        self.II32 = self.II.astype(np.float32)
+        X2 = Fl.reshape(m * S * S, C)
+        X2 -= X2.mean(axis=0)
+        cells = X2.astype(np.float32)
+        del X2, Fl
+        if gram_bytes(m, S) <= self.max_gram_mb * 2**20:
+            self.K: np.ndarray | None = _rect_grams(cells, S)
+            self.IIs: np.ndarray | None = None
+        else:
+            self.K = None
+            self.IIs = integral_maps(cells.reshape(m, S, S, C).transpose(0, 3, 1, 2))
+        #: the maps' rows in the arrays above (:meth:`take` narrows it)
+        self.rows = np.arange(m)
+
+    def __len__(self) -> int:
+        return int(self.rows.size)
+
+    def take(self, rows: Any) -> ForestMaps:
+        """The maps ``rows`` (indices into these maps, e.g. a fold's training part): the same
+        arrays, no copy."""
+        sub = object.__new__(ForestMaps)
+        sub.__dict__.update(self.__dict__)
+        sub.rows = self.rows[np.asarray(rows, dtype=np.intp)]
+        return sub
+
+
 def _node_svms(Kraw: np.ndarray, gid: np.ndarray, node_of: np.ndarray, rows: np.ndarray, nimg: np.ndarray,
                W: np.ndarray, fold: np.ndarray, kf: np.ndarray, Ka: np.ndarray, ypm: np.ndarray,
                est: DiscriminativeForest) -> tuple[np.ndarray, ...]:
@@ -221,44 +282,18 @@ def _node_svms(Kraw: np.ndarray, gid: np.ndarray, node_of: np.ndarray, rows: np.
 class _Builder:
     """Grows all trees of one forest level by level (one batched SVM call per level, phase and chunk)."""
 
-    def __init__(self, est: DiscriminativeForest, F: np.ndarray, y_idx: np.ndarray, k: int) -> None:
+    def __init__(self, est: DiscriminativeForest, maps: ForestMaps, y_idx: np.ndarray, k: int) -> None:
         self.est = est
-        m, C, S, _ = F.shape
+        m, C, S = len(maps), maps.n_channels, maps.grid_size
         self.m, self.C, self.S, self.k = m, C, S, k
         self.y = y_idx
         Y1 = np.zeros((m, k))
         Y1[np.arange(m), y_idx] = 1.0
         self.Y1 = Y1
-        # channel statistics over all training cells, and the scaled cells, channels last (one row per cell)
-        Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1), dtype=np.float64)  # (m, S, S, C), one copy
-        # raw maps' integral images: the stored coefficients act on raw region means
-        self.II = integral_maps(Fl.transpose(0, 3, 1, 2))
-        # the same in float32 for the chosen patches' coefficients (stored in float32) and the out-of-bag
-        # outputs: half the bytes, so a few dozen images' integral maps stay in cache (~1.5x faster
-        # gathers); the routing of a big node's other images uses the float64 maps, as prediction does
-        self.II32 = self.II.astype(np.float32)
-        X = Fl.reshape(m * S * S, C)  # scaled in place from here on
-        # Centring every channel on its global mean changes no node's centred Gram matrix (a common
-        # shift of all feature vectors) but keeps the float32 products free of cancellation.
-        X -= X.mean(axis=0)
-        var = np.einsum("ij,ij->j", X, X) / X.shape[0]
-        tiny = var <= 1e-12 * max(float(var.max(initial=0.0)), 1e-300)
-        self.scale = np.where(tiny, 1.0, np.sqrt(np.maximum(var, 1e-300)))
-        X /= self.scale
-        cells = X.astype(np.float32)
-        del X, Fl
+        # the training images' rows in the maps' arrays: every image index below (0..m-1) goes through g
+        self.maps, self.g = maps, maps.rows
         self.rects, self.iid = rectangles(S)
         self.nI = (S * (S + 1)) // 2
-        # The shared rectangle Gram matrices when they fit the budget (a few dozen to a few hundred
-        # trials); else each chunk of candidates gets its Gram matrices from region means of the
-        # scaled maps (the same numbers up to float rounding, more work per node, no m^2 memory).
-        if gram_bytes(m, S) <= float(est.max_gram_mb) * 2**20:
-            self.K_all: np.ndarray | None = _rect_grams(cells, S)
-            self.IIs: np.ndarray | None = None
-        else:
-            self.K_all = None
-            self.IIs = integral_maps(cells.reshape(m, S, S, C).transpose(0, 3, 1, 2))
-        del cells
         self.L = int(est.max_depth)
         self.cap = int(est.max_node_samples)
         # output
@@ -358,7 +393,7 @@ class _Builder:
                 n2, k2 = max(n_max, cand[stop]["idx"].size), max(kfm, cand[stop]["kf"])
                 # the node's ancestor Gram matrix; per candidate its dual coefficients, decisions, targets,
                 # class weights and (without the shared matrices) its own raw Gram matrix
-                per = n2 * n2 * 8 + P * (n2 * 8 * (k2 + 6 + self.k) + (n2 * n2 * 4 if self.K_all is None else 0))
+                per = n2 * n2 * 8 + P * (n2 * 8 * (k2 + 6 + self.k) + (n2 * n2 * 4 if self.maps.K is None else 0))
                 if stop > start and (stop + 1 - start) * per > _CHUNK_BYTES:
                     break
                 n_max, kfm, stop = n2, k2, stop + 1
@@ -370,19 +405,19 @@ class _Builder:
         """The candidates' raw rectangle Gram matrices, as :func:`_node_svms` reads them: ``(Kraw, gid, rows)``,
         candidate b's matrix being ``Kraw[gid[b]][rows[j], rows[j]]`` on its node j's images.
 
-        With the shared matrices these are ``K_all``, the rectangles and the image indices; else each
-        candidate's matrix on its node's images (padded to ``n_max``) from region means of the scaled maps."""
-        if self.K_all is not None:
-            return self.K_all, ridf, Iidx
+        With the shared matrices these are the maps' ``K``, the rectangles and the images' rows; else each
+        candidate's matrix on its node's images (padded to ``n_max``) from region means of the cells."""
+        if self.maps.K is not None:
+            return self.maps.K, ridf, self.g[Iidx]
         J, n = Iidx.shape
         B = ridf.size
-        Ib = np.repeat(Iidx, P, axis=0)
+        Ib = np.repeat(self.g[Iidx], P, axis=0)
         Kr = np.empty((B, n, n), dtype=np.float32)
         step = max(1, int(_CHUNK_BYTES // (8 * n * self.C * 2)))
         for b0 in range(0, B, step):
             b1 = min(B, b0 + step)
             r = np.repeat(self.rects[ridf[b0:b1]], n, axis=0)
-            f = region_means(self.IIs, Ib[b0:b1].ravel(), r).reshape(b1 - b0, n, self.C)
+            f = region_means(self.maps.IIs, Ib[b0:b1].ravel(), r).reshape(b1 - b0, n, self.C)
             Kr[b0:b1] = np.matmul(f, f.transpose(0, 2, 1))
         return Kr, np.arange(B), np.broadcast_to(np.arange(n), (J, n))
 
@@ -460,10 +495,10 @@ class _Builder:
             r = self.rects[ridf[b]]
             # the raw region means' weighted mean mu and sum(ay f) (= ay (f - mu): sum(ay) = 0, the SVM's
             # equality constraint), both from the rectangle sums in one product
-            f, area = region_sums(self.II32, c["idx"], np.broadcast_to(r, (n, 4)))
+            f, area = region_sums(self.maps.II32, self.g[c["idx"]], np.broadcast_to(r, (n, 4)))
             wn, am, asd, Az = node_std[j]
             mu, coef = (np.stack([wn, ay]) @ f) / float(area[0])
-            coef /= self.scale ** 2 * nu[b]
+            coef /= nu[b]
             anc = np.zeros(self.L)
             anc[:depth] = float(est.ancestor_weight) * (ay @ Az) / asd
             inter = float(b_all[q]) - float(mu @ coef) - float(am @ anc[:depth])
@@ -480,7 +515,7 @@ class _Builder:
                 rest = np.ones(idx_n.size, dtype=bool)
                 rest[c["sub"]] = False
                 ir = idx_n[rest]
-                dr = patch_decisions(self.II, ir, np.broadcast_to(r, (ir.size, 4)),
+                dr = patch_decisions(self.maps.II, self.g[ir], np.broadcast_to(r, (ir.size, 4)),
                                      np.broadcast_to(coef.astype(np.float32), (ir.size, self.C)), inter)
                 if depth:
                     dr += anc_n[rest] @ anc[:depth]
@@ -551,7 +586,6 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
     Attributes:
         classes_: sorted class names. n_features_in_: C * S * S. n_channels_: C. grid_size_: S.
-        channel_scale_: (C,) channel std used to normalise the maps before the Gram matrices.
         n_nodes_, n_splits_: totals over the trees. depth_: deepest split depth reached + 1.
         oob_decision_function_: (m, k) out-of-bag class probabilities of the training trials (NaN
         rows for trials in every tree's sample); oob_score_: their accuracy (with ``oob_score``).
@@ -624,11 +658,15 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         """
         self._check_params()
         where = "DiscriminativeForest.fit"
-        F, _ = as_fmaps(X, int(self.grid_size), where=where)
-        if np.ndim(X) in (1, 3):
-            raise DataError(where, "got the map of a single image", "pass (m, C, S, S) maps of m >= 4 trials")
+        if isinstance(X, ForestMaps):
+            maps = X
+            if maps.grid_size != int(self.grid_size):
+                raise DataError(where, f"the ForestMaps are on a {maps.grid_size}x{maps.grid_size} grid, the forest's "
+                                f"grid_size is {self.grid_size}", f"set grid_size={maps.grid_size}")
+        else:
+            maps = ForestMaps(X, int(self.grid_size), float(self.max_gram_mb), where=where)
         labels = np.asarray(y).astype(str).ravel()
-        m = F.shape[0]
+        m = len(maps)
         if labels.shape[0] != m:
             raise DataError(where, f"{m} feature maps but {labels.shape[0]} labels", "pass one label per trial")
         classes, y_idx = np.unique(labels, return_inverse=True)
@@ -647,27 +685,28 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         # seed gives the same forest whatever threads the caller allows (and the CV loop runs views
         # in parallel anyway).
         with one_blas_thread():
-            builder = _Builder(self, F, y_idx.astype(np.intp), classes.size)
+            builder = _Builder(self, maps, y_idx.astype(np.intp), classes.size)
             builder.grow(rngs)
         self.classes_ = classes
-        self.n_channels_ = int(F.shape[1])
-        self.grid_size_ = int(F.shape[2])
-        self.n_features_in_ = int(F.shape[1] * F.shape[2] * F.shape[3])
-        self.channel_scale_ = builder.scale
+        self.n_channels_ = maps.n_channels
+        self.grid_size_ = maps.grid_size
+        self.n_features_in_ = maps.n_channels * maps.grid_size ** 2
         arrays = builder.arrays()
         self._set_runtime({**self._meta(), **arrays})
         if self.oob_score:
-            self._fit_oob(builder.II32, y_idx, builder.inbag)
+            self._fit_oob(maps, y_idx, builder.inbag)
         return self
 
-    def _fit_oob(self, II: np.ndarray, y_idx: np.ndarray, inbag: np.ndarray) -> None:
-        """Out-of-bag outputs from the training maps' integral images ``II`` (the fit's own, in float32:
-        ~1.5x faster gathers than float64 on a few dozen images; the decisions move by ~1e-7, the paths not
-        at all on ``bags/insertion_40``)."""
+    def _fit_oob(self, maps: ForestMaps, y_idx: np.ndarray, inbag: np.ndarray) -> None:
+        """Out-of-bag outputs from the fit's own maps (their float32 integral images: ~1.5x faster gathers
+        than float64 on a few dozen images; the decisions move by ~1e-7, the paths not at all on
+        ``bags/insertion_40``)."""
         rt = self.runtime_
         oob = ~inbag.T  # (m, T)
-        nodes, _ = rt._paths(II, active=oob)  # only the ~37 % of pairs that count
-        val = rt.value[rt._leaves(nodes)]  # (m, T, k)
+        active = np.zeros((maps.II32.shape[0], oob.shape[1]), dtype=bool)  # the maps' other rows stay at the roots
+        active[maps.rows] = oob
+        nodes, _ = rt._paths(maps.II32, active=active)  # only the ~37 % of pairs that count
+        val = rt.value[rt._leaves(nodes[maps.rows])]  # (m, T, k)
         n_oob = oob.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             P = (val * oob[:, :, None]).sum(axis=1) / n_oob[:, None]
@@ -738,12 +777,11 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The fitted forest as plain numpy arrays (``viewsel.forest/1``; no object dtype, no pickle).
 
-        Holds the model arrays of :mod:`viewsel_ros.runtime.forest` plus ``channel_scale`` and the
+        Holds the model arrays of :mod:`viewsel_ros.runtime.forest` plus the
         hyper-parameters as ``param_<name>`` scalars (``param_random_state`` = -1 for None).
         """
         self._check_fitted()
         out = {key: v.copy() for key, v in self._arrays.items()}
-        out["channel_scale"] = np.asarray(self.channel_scale_, dtype=np.float64).copy()
         for name in self._PARAMS:
             v = getattr(self, name)
             if name == "random_state":
@@ -765,7 +803,7 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         Raises:
             BundleError: a key is missing, a shape or value is inconsistent.
         """
-        keys = _ARRAY_KEYS + ("channel_scale",) + tuple(f"param_{p}" for p in cls._PARAMS if p not in cls._LATER)
+        keys = _ARRAY_KEYS + tuple(f"param_{p}" for p in cls._PARAMS if p not in cls._LATER)
         check_forest_arrays(d, classes, n_channels, where, keys=keys)
 
     @classmethod
@@ -789,7 +827,6 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         est.n_channels_ = int(np.asarray(d["n_channels"]))
         est.grid_size_ = int(np.asarray(d["grid_size"]))
         est.n_features_in_ = est.n_channels_ * est.grid_size_ ** 2
-        est.channel_scale_ = np.asarray(d["channel_scale"], dtype=np.float64).copy()
         est._set_runtime(d)
         return est
 
