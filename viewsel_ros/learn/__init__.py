@@ -23,7 +23,7 @@ def compiled(name: str, what: str) -> ModuleType:
 
 @functools.cache
 def _blas_controller() -> ThreadpoolController:
-    import scipy.linalg  # noqa: F401  (scipy's own BLAS, loaded by scikit-learn anyway: under control too)
+    import sklearn.base  # noqa: F401  (it loads scipy.linalg, whose own BLAS is then under control too)
 
     return ThreadpoolController()
 

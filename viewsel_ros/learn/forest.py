@@ -66,14 +66,15 @@ How a node is trained (all nodes of one depth of all trees at once)
       random groups; the gain is measured on the real classes.
     * The node's class probability (heat maps) is a Platt sigmoid of its decision value, fitted
       on the out-of-fold decisions of the chosen patch.
-    * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.3 s of CPU per 100-tree
-      forest of 36 images (25 patches x 3 folds per node, ~3 splits per tree): about a quarter the
-      node kernel (mostly its SMO), a sixth the shared Gram matrices, the rest numpy: channel
-      scaling, integral maps, the chosen patches' region means, gains, bookkeeping. The trees are
-      grown serially, vectorised over all nodes of a depth; the CV loop grows views in worker
-      processes (:mod:`viewsel_ros.evaluate.forest_workers`). A level's arrays are built in chunks
-      of nodes of at most ``_CHUNK_BYTES`` (chunks depend on the data only: a seed gives one forest
-      on any thread count).
+    * Speed (``bench/bench_forest.py --profile``, this 2-core machine): ~0.16-0.23 s of CPU per
+      100-tree forest of 36 images in a cross-validation (25 patches x 3 folds per node, ~3 splits
+      per tree): about two fifths the node kernel (mostly its SMO), a fifth the numpy of a level's
+      nodes (arrays, gains, Platt, routing), a sixth the levels' bookkeeping, the rest the chosen
+      patches' rectangle sums and the out-of-bag outputs; the view's maps and Gram matrices are
+      prepared once for its folds. The trees are grown serially, vectorised over all nodes of a
+      depth; the CV loop grows views in worker processes (:mod:`viewsel_ros.evaluate.forest_workers`).
+      A level's arrays are built in chunks of nodes of at most ``_CHUNK_BYTES`` (chunks depend on
+      the data only: a seed gives one forest on any thread count).
     * A node becomes a leaf at ``max_depth``, below ``min_samples_split`` (bootstrap-weighted)
       samples, when pure, when a class present has fewer than 2 distinct images (no held-out
       scoring possible) or when no candidate has a positive gain.
@@ -206,7 +207,9 @@ class ForestMaps:
 
     The cells are centred on the mean over all m maps before the float32 products: that changes no
     node's centred Gram matrix (a common shift of all feature vectors), only the rounding, and keeps
-    the products free of cancellation.
+    the products free of cancellation. So a forest fitted on ``ForestMaps(X).take(rows)`` is the one
+    fitted on ``X[rows]`` up to that rounding (a cross-validation and a direct fit may differ in a
+    borderline split), and the same for a seed on any thread count.
 
     Args:
         X: (m, C, S, S) maps, or flattened (m, C*S*S) with ``grid_size`` = S.
