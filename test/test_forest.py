@@ -15,7 +15,7 @@ from sklearn.base import clone
 
 from viewsel_ros.errors import BundleError, ConfigError, DataError
 from viewsel_ros.evaluate.cv import cross_val_view_predictions, make_splits, view_scores
-from viewsel_ros.learn.forest import DiscriminativeForest, rectangles
+from viewsel_ros.learn.forest import DiscriminativeForest, ForestMaps, rectangles
 from viewsel_ros.runtime.forest import FOREST_ARRAYS_FORMAT, ForestRuntime, integral_maps, region_means
 
 REPO = Path(__file__).resolve().parents[1]
@@ -212,6 +212,35 @@ def test_flattened_input_and_clone(data) -> None:
     f2 = clone(f4).fit(X.reshape(len(X), -1), y)
     np.testing.assert_array_equal(f4.predict_proba(Xt), f2.predict_proba(Xt.reshape(len(Xt), -1)))
     assert f2.n_features_in_ == 24 * 49 and f2.n_channels_ == 24 and f2.grid_size_ == 7
+
+
+def test_prepared_maps_fit_the_forest_of_their_rows(data) -> None:
+    """``fit(ForestMaps(X).take(rows))`` (what cross-validation runs) is ``fit(X[rows])`` up to the
+    rounding of another centring shift: the same trees and patches, the SVMs within the SMO's
+    tolerance, the same predictions."""
+    X, y, Xt, _ = data
+    rows = np.arange(5, 50)
+    a = DiscriminativeForest(n_estimators=6, random_state=2).fit(X[rows], y[rows])
+    maps = ForestMaps(X)
+    b = DiscriminativeForest(n_estimators=6, random_state=2).fit(maps.take(rows), y[rows])
+    assert len(maps) == 60 and len(maps.take(rows)) == rows.size
+    A, B = a.to_arrays(), b.to_arrays()
+    assert A.keys() == B.keys()
+    for k in ("tree_root", "left", "right", "split", "depth", "rect", "pos_group"):
+        np.testing.assert_array_equal(A[k], B[k], err_msg=k)
+    np.testing.assert_allclose(A["coef"], B["coef"], atol=0.02 * np.abs(A["coef"]).max())
+    np.testing.assert_array_equal(a.predict(Xt), b.predict(Xt))
+    np.testing.assert_allclose(a.predict_proba(Xt), b.predict_proba(Xt), atol=0.02)
+    # a taken part of a taken part indexes the same arrays
+    np.testing.assert_array_equal(maps.take(rows).take([0, 2]).rows, rows[[0, 2]])
+
+
+def test_prepared_maps_on_another_grid_are_refused(data) -> None:
+    X, y, _, _ = data
+    with pytest.raises(DataError, match="the ForestMaps are on a 7x7 grid, the forest's grid_size is 5.*fix: set grid_size=7"):
+        DiscriminativeForest(grid_size=5).fit(ForestMaps(X), y)
+    with pytest.raises(DataError, match="60 feature maps but 45 labels"):
+        DiscriminativeForest().fit(ForestMaps(X), y[:45])
 
 
 # ----------------------------------------------------------------------------- arrays and runtime

@@ -202,14 +202,14 @@ class ForestMaps:
     cells (:func:`_rect_grams`; past ``max_gram_mb``, the cells' integral images instead, from which
     each node's candidates get theirs). A forest's fit depends on its images only through these,
     so :meth:`take` gives a training part without any feature work: it indexes the same arrays.
-    :meth:`DiscriminativeForest.fit` accepts either maps or a ``ForestMaps`` (as scikit-learn's SVC
-    accepts a precomputed kernel); it prepares arrays itself.
+    :meth:`DiscriminativeForest.fit` accepts either maps, which it prepares itself, or a
+    ``ForestMaps`` (as scikit-learn's SVC accepts a precomputed kernel).
 
     The cells are centred on the mean over all m maps before the float32 products: that changes no
     node's centred Gram matrix (a common shift of all feature vectors), only the rounding, and keeps
     the products free of cancellation. So a forest fitted on ``ForestMaps(X).take(rows)`` is the one
-    fitted on ``X[rows]`` up to that rounding (a cross-validation and a direct fit may differ in a
-    borderline split), and the same for a seed on any thread count.
+    fitted on ``X[rows]`` up to that rounding: its SVMs within the SMO's tolerance, and rarely a
+    borderline split (``test/test_forest.py``). For given maps a seed gives one forest, bit for bit.
 
     Args:
         X: (m, C, S, S) maps, or flattened (m, C*S*S) with ``grid_size`` = S.
@@ -648,15 +648,16 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
         """Grow the forest.
 
         Args:
-            X: one view's feature maps, (m, C, S, S) or flattened (m, C*S*S) (see module doc).
+            X: one view's feature maps, (m, C, S, S) or flattened (m, C*S*S) (see module doc), or
+                their :class:`ForestMaps` (or a part of them, :meth:`ForestMaps.take`).
             y: (m,) class names.
 
         Returns:
             self.
 
         Raises:
-            DataError: bad shapes or values, fewer labels than maps, one class only, or a class with
-                fewer than 2 trials.
+            DataError: bad shapes or values, fewer labels than maps, one class only, a class with
+                fewer than 2 trials, or ForestMaps on another grid than ``grid_size``.
             ConfigError: invalid hyper-parameters.
         """
         self._check_params()
