@@ -21,7 +21,8 @@ Prints
   5. with ``--align``, the same forest on images aligned by ``viewsel_ros.vision.alignment`` (ECC
      translation to the medoid, cropped to the common area), and the alignment time per image;
   6. with ``--profile``, where a forest fit's CPU time goes (the 10 outer forests of one view as
-     ``evaluate`` fits them: the compiled node SVMs, region means, Gram matrices, out-of-bag outputs, the rest).
+     ``evaluate`` fits them: the compiled node SVMs, the chosen patches' rectangle sums, the rest of the
+     node numpy, the view's maps and Gram matrices (prepared once for its folds), out-of-bag outputs, the rest).
 
 ``--commands DIR`` only times ``viewsel evaluate --detector forest`` and ``viewsel train --detector
 forest`` with their defaults (10 x 10 nested) on ``bags/insertion_40``, each in its own process.
