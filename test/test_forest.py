@@ -235,6 +235,27 @@ def test_prepared_maps_fit_the_forest_of_their_rows(data) -> None:
     np.testing.assert_array_equal(maps.take(rows).take([0, 2]).rows, rows[[0, 2]])
 
 
+def test_gram_products_run_on_one_blas_thread(data, monkeypatch) -> None:
+    """A direct fit prepares its maps on one BLAS thread whatever the caller allows, so a seed gives
+    one forest on any thread count."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import viewsel_ros.learn.forest as lf
+
+    seen: list[int] = []
+    real = lf._rect_grams
+
+    def spy(*args):
+        seen.append(max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"))
+        return real(*args)
+
+    monkeypatch.setattr(lf, "_rect_grams", spy)
+    X, y, _, _ = data
+    with threadpool_limits(limits=2, user_api="blas"):
+        DiscriminativeForest(n_estimators=2, random_state=0).fit(X, y)
+    assert seen == [1]
+
+
 def test_prepared_maps_on_another_grid_are_refused(data) -> None:
     X, y, _, _ = data
     with pytest.raises(DataError, match="the ForestMaps are on a 7x7 grid, the forest's grid_size is 5.*fix: set grid_size=7"):

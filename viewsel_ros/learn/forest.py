@@ -235,7 +235,9 @@ class ForestMaps:
         cells = X2.astype(np.float32)
         del X2, Fl
         if gram_bytes(m, S) <= self.max_gram_mb * 2**20:
-            self.K: np.ndarray | None = _rect_grams(cells, S)
+            # BLAS on one thread: the products round the same way whatever threads the caller allows
+            with one_blas_thread():
+                self.K: np.ndarray | None = _rect_grams(cells, S)
             self.IIs: np.ndarray | None = None
         else:
             self.K = None
@@ -685,9 +687,8 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
                             "record more trials of that class")
         ss = np.random.SeedSequence(None if self.random_state is None else int(self.random_state))
         rngs = [np.random.default_rng(s) for s in ss.spawn(int(self.n_estimators))]
-        # BLAS on one thread: the Gram products then round the same way on every machine load, so a
-        # seed gives the same forest whatever threads the caller allows (and the CV loop runs views
-        # in parallel anyway).
+        # BLAS on one thread (as for the maps' Gram products): a seed gives the same forest whatever
+        # threads the caller allows (and the CV loop runs views in parallel anyway).
         with one_blas_thread():
             builder = _Builder(self, maps, y_idx.astype(np.intp), classes.size)
             builder.grow(rngs)
