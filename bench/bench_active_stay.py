@@ -80,7 +80,7 @@ def run(scene: str, detector: str, repeats: int, trees: int, selector: dict, sta
         sp = {**selector, "stay": stay, **({} if se is None else {"stay_se": se})}
         r = evaluate_active(X, labels, views, splits, detector=detector,
                             X_iov=ds.X(DEFAULT_FEATURES) if forest else None, params=params, static_result=st,
-                            forest_outputs=st.get("_outputs"), seed=0, budgets=BUDGETS, selector_params=sp)
+                            static_outputs=st.get("_outputs"), seed=0, budgets=BUDGETS, selector_params=sp)
         a_rep = np.array(r["repeat_accuracies"])
         fb = {b: np.array(r["fallback_repeat_accuracies"][str(b)]) for b in (2, 3)}
         name = stay if se is None else f"auto/{se:g}se"

@@ -314,7 +314,7 @@ def main() -> None:
     st = evaluate_static(X, labels, vnames, full_splits, detector="forest", seed=0)
     t_static = time.perf_counter() - t0
     act = evaluate_active(X, labels, vnames, full_splits, detector="forest", X_iov=pooled, static_result=st,
-                          forest_outputs=st["_outputs"], seed=0)
+                          static_outputs=st["_outputs"], seed=0)
     dt = time.perf_counter() - t0
     acc = np.array([st["per_view"][v]["accuracy"] for v in vnames])
     trees = (nv * len(full_splits) + nv) * 100

@@ -15,6 +15,7 @@ from sklearn.base import clone
 
 from viewsel_ros.learn.svm import SVMDetector
 from viewsel_ros.errors import BundleError, ConfigError, DataError
+import viewsel_ros.evaluate.active as active_mod
 from viewsel_ros.evaluate.active import evaluate_active, fit_active
 from viewsel_ros.evaluate.cv import make_splits
 from viewsel_ros.evaluate.report import build_report
@@ -427,6 +428,26 @@ def test_evaluate_active_is_deterministic(context_run: dict) -> None:
     assert a == b == ref
 
 
+def test_static_outputs_spare_the_static_fits_and_change_no_figure(context_run: dict,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    X, y, sp = context_run["X"], context_run["y"], context_run["splits"]
+    st = evaluate_static(X, y, V5, sp, seed=0, return_predictions=True)
+    fitted = []  # folds fitted per view: the CV pass, then fit_active's on all trials
+    real = active_mod.run_folds
+    monkeypatch.setattr(active_mod, "run_folds",
+                        lambda A, labels, y_idx, k, folds, *rest: fitted.append(len(folds)) or
+                        real(A, labels, y_idx, k, folds, *rest))
+    a = evaluate_active(X, y, V5, sp, seed=0, static_result=context_run["static"], generic_views=["view_04"],
+                        static_outputs=st["_outputs"])
+    ref = context_run["active"]
+    assert len(fitted) == 2 and 0 < fitted[0] < len(st["_outputs"][0][0])  # only the calibration folds
+    evaluate_active(X, y, V5, sp, seed=0, static_result=context_run["static"], generic_views=["view_04"])
+    assert fitted[2:] == [fitted[0] + len(st["_outputs"][0][0]), fitted[1]]
+    for key in ("accuracy", "repeat_accuracies", "fallback", "fallback_repeat_accuracies", "iov_chosen",
+                "ocv_counts", "oracle_accuracy", "static_accuracy", "mean_views_used", "fallback_threshold", "mode"):
+        assert a[key] == ref[key], key
+
+
 def test_single_informative_view_static_is_not_worse_and_is_chosen() -> None:
     rng = np.random.default_rng(0)
     y = np.array(["fail", "success"] * 20)
@@ -499,6 +520,10 @@ def test_evaluate_active_errors() -> None:
         evaluate_active(X, y, V5, folds=5, repeats=1, params={"kernel": "rbf"})
     with pytest.raises(DataError, match="has 1 static repeat accuracies, the splits have 2 repeats"):
         evaluate_active(X, y, V5, folds=5, repeats=2, static_result={"static": {"repeat_accuracies": [0.5]}})
+    one = evaluate_static(X, y, V5, folds=5, repeats=1, seed=0, return_predictions=True)["_outputs"]
+    with pytest.raises(DataError, match=r"static_outputs: they hold 5 views x 30 folds of decisions; these splits "
+                                        r"need 5 views x 60 folds.*evaluate_static on the same splits, seed"):
+        evaluate_active(X, y, V5, folds=5, repeats=2, seed=0, static_outputs=one)
 
 
 # ----------------------------------------------------------------------------- numpy-only runtime

@@ -371,7 +371,7 @@ def evaluate(loaded: Loaded | Sequence[Loaded], *, folds: int = 10, repeats: int
         return evaluate_active(
             X, ds.labels, list(ds.views), splits, detector=d, X_iov=ld.dataset.X(k) if d == "forest" else None,
             params=forest_params if d == "forest" else None, static_result=st,
-            forest_outputs=st.get("_outputs"), generic_views=ld.config.generic_views, seed=seed,
+            static_outputs=st.get("_outputs"), generic_views=ld.config.generic_views, seed=seed,
             mode_max_budget=max_views, progress=progress, return_model=main and models is not None,
             success_class=ld.config.success_class if main else None, risk=risk if main else None)
 

@@ -540,7 +540,7 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
                     seed: int | None = None, inner_repeats: int = 1,
                     selector_params: Mapping[str, Any] | None = None, mode_margin: float = 0.01,
                     mode_z: float = 2.0, progress: Progress | None = None, n_jobs: int | None = None,
-                    return_predictions: bool = False, forest_outputs: tuple | None = None,
+                    return_predictions: bool = False, static_outputs: tuple | None = None,
                     return_model: bool = False, success_class: str | None = None,
                     risk: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Nested CV of two-stage active selection (IOV -> OCV), its fallback, the oracle and baselines.
@@ -578,9 +578,11 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         n_jobs: parallel threads (forest: worker processes) for the per-view CV pass (None: min(2, CPUs)); the outer folds'
             selectors are fitted one after the other (their many small array operations hold
             the GIL, so threads would only slow them down). Results do not depend on it.
-        forest_outputs: (forest) the ``(preds, decisions, extras)`` of the outer folds from a previous
-            :func:`evaluate_static` on the same splits and parameters (its ``"_outputs"``), so the
-            forests are not grown twice.
+        static_outputs: the ``(preds, decisions, extras)`` of a previous :func:`evaluate_static` on
+            the same splits, seed, ``inner_repeats`` and detector parameters (its ``"_outputs"``):
+            its fits are not repeated here. The forests of the outer folds are then not grown
+            twice; the SVM's outer and inner folds are not fitted twice (only the calibration folds
+            are), with the same results.
         return_model: also return :func:`fit_active`'s ``(selector, info)`` on all trials under
             ``"_model"`` (what ``viewsel train`` stores; info of the forest holds its forests).
         success_class: the class a verified task has; with it (and when it is one of the classes)
@@ -658,19 +660,34 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         base = inner_seed_base(outer) if seed is None else int(seed)
         inner, inner_ks = inner_splits(y_idx, classes, outer, rep_of, fold_counts, int(inner_repeats), base)
         cal = [_calibration_folds(y_idx[tr], settings) for tr, _ in outer]
-        # One pass per view over every fold: outer, then per outer fold its inner and calibration folds.
+        # One pass per view over every fold: the outer folds and every outer fold's inner folds
+        # (evaluate_static's list, in its order), then every outer fold's calibration folds.
         pos_inner, pos_cal = [], []
-        for f, (tr, _) in enumerate(outer):
+        for f in range(F):
             pos_inner.append(len(fold_list))
             fold_list.extend(inner[f])
+        for f, (tr, _) in enumerate(outer):
             pos_cal.append(len(fold_list))
             fold_list.extend([(tr[a], tr[b]) for a, b in (cal[f] or [])])
         decider = fold_decider(detector, {"C": settings["C"], "tol": settings["tol"]})
-    if forest and forest_outputs is not None:
-        preds, decs, extras = forest_outputs
+    fitted = 0  # folds whose outputs come from static_outputs
+    if static_outputs is not None:
+        fitted = F if forest else (pos_cal[0] if F else 0)
+        got = len(static_outputs[0][0]) if static_outputs[0] else 0
+        if len(static_outputs[0]) != n or got != fitted or (not forest and static_outputs[1] is None):
+            raise DataError("static_outputs", f"they hold {len(static_outputs[0])} views x {got} folds of "
+                            f"{'decisions' if static_outputs[1] is not None else 'predictions only'}; these splits "
+                            f"need {n} views x {fitted} folds with decisions",
+                            "pass the '_outputs' of evaluate_static on the same splits, seed, inner_repeats and "
+                            "detector parameters")
+    if fitted == len(fold_list):
+        preds, decs, extras = static_outputs
     else:
-        preds, decs, extras = run_folds(A, labels, y_idx, classes.size, fold_list, decider, views,
-                                   None if forest else progress, f"active {detector}", n_jobs)
+        preds, decs, extras = run_folds(A, labels, y_idx, classes.size, fold_list[fitted:], decider, views,
+                                        None if forest else progress, f"active {detector}", n_jobs)
+        if fitted:
+            preds = [list(static_outputs[0][v]) + preds[v] for v in range(n)]
+            decs = [list(static_outputs[1][v]) + decs[v] for v in range(n)]
     vp = assemble(classes, y_idx, outer, rep_of, [p[:F] for p in preds], [d[:F] for d in decs])
     R, m = vp.pred.shape[:2]
     nb = len(blist)

@@ -78,6 +78,12 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
             choice among several feature kinds can be nested the same way
             (:mod:`viewsel_ros.evaluate.ablation`). Not JSON-serialisable.
 
+    The forest's result, and with ``return_predictions`` the SVM's, also hold ``"_outputs"`` (not
+    JSON-serialisable): the ``(preds, decisions, extras)`` of every view on every fold it fitted
+    (the outer folds, then each outer fold's inner folds), which
+    :func:`~viewsel_ros.evaluate.active.evaluate_active` takes as ``static_outputs`` so that it does
+    not fit them again.
+
     Returns:
         A JSON-ready dict: ``per_view`` {view: {accuracy, std}}, ``ranking``, ``best_view``,
         ``best_view_accuracy``, ``best_view_std``, ``mean_view_accuracy``, ``majority_rate``,
@@ -186,6 +192,7 @@ def evaluate_static(X: np.ndarray, y: Any, views: Sequence[str], splits: Splits 
         result["params"] = {k: v for k, v in settings.items() if k != "oob_score"}
         result["oob_filled"] = int(sum(e["oob_filled"] for e in extras))
         result["_heat"] = {views[v]: extras[v]["heat"] for v in range(n)}
+    if forest or (return_predictions and isinstance(detector, str)):
         result["_outputs"] = (preds, decs, extras)
     if return_predictions:
         result["_predictions"] = vp
