@@ -23,7 +23,7 @@ setup(
     # solver is specified by, on every CPU
     ext_modules=[Extension(f"{PACKAGE}.learn.{name}", [f"{PACKAGE}/learn/{name}.c"],
                            depends=[f"{PACKAGE}/learn/smo_core.h", f"{PACKAGE}/learn/pybufs.h"],
-                           extra_compile_args=["-O2", "-ffp-contract=off"])
+                           extra_compile_args=["-O3", "-ffp-contract=off"])
                  for name in ("smo_loop", "forest_node")],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -182,7 +182,7 @@ def test_a_fold_with_one_label_in_training_is_handled() -> None:
     assert (np.abs(sel.oof_scores_[:, 1]) == DEGENERATE_SCORE).sum() >= 1
 
 
-def test_candidate_blocks_do_not_change_the_result(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_candidate_blocks_and_threads_do_not_change_the_result(monkeypatch: pytest.MonkeyPatch) -> None:
     import viewsel_ros.learn.active as selection
 
     X, correct, _ = context_labels(noise_view=True)
@@ -191,6 +191,9 @@ def test_candidate_blocks_do_not_change_the_result(monkeypatch: pytest.MonkeyPat
     blocks = ActiveSelector().fit(X, correct)
     for key in ("oof_scores_", "errors_", "view_errors_", "coef_", "intercept_"):
         np.testing.assert_array_equal(getattr(blocks, key), getattr(whole, key))
+    threads = ActiveSelector(n_jobs=2).fit(X, correct)  # the Gram matrices and duals on two threads
+    for key in ("oof_scores_", "errors_", "view_errors_", "coef_", "intercept_"):
+        np.testing.assert_array_equal(getattr(threads, key), getattr(whole, key))
 
 
 def test_majority_correct() -> None:
@@ -216,6 +219,8 @@ def test_selector_errors_name_the_problem() -> None:
         ActiveSelector(score="prob").fit(X, correct)
     with pytest.raises(ConfigError, match="threshold: must be 'auto' or a number"):
         ActiveSelector(threshold="high").fit(X, correct)
+    with pytest.raises(ConfigError, match=r"ActiveSelector.n_jobs: must be None or an integer >= 1, got 0.*n_jobs=None"):
+        ActiveSelector(n_jobs=0).fit(X, correct)
     with pytest.raises(DataError, match=r"correct has shape \(40, 2\) but the IOV features have 40 trials and 3 views"):
         ActiveSelector().fit(X, correct[:, :2])
     with pytest.raises(DataError, match="3 trials; estimating the S SVMs' errors needs at least 4"):

@@ -242,6 +242,10 @@ def test_fold_grams_of_many_views_equal_one_view_at_a_time() -> None:
     X[:, 1, 7] = 4.0  # a constant feature (scale 1) in one view
     folds = list(StratifiedKFold(4, shuffle=True, random_state=0).split(np.zeros(23), np.arange(23) % 2))
     Ktr_v, Kte_v = fold_grams_views(X, folds)
+    Ktr_t, Kte_t = fold_grams_views(X, folds, threads=2)
+    for f in range(4):
+        np.testing.assert_array_equal(Ktr_t[f], Ktr_v[f])
+        np.testing.assert_array_equal(Kte_t[f], Kte_v[f])
     for c in range(3):
         Ktr, Kte = fold_grams(X[:, c, :], folds, gram="direct")
         for f in range(4):
@@ -268,6 +272,12 @@ def test_solve_shared_grams_plain_and_balanced_match_libsvm() -> None:
             np.testing.assert_allclose(K @ (alpha[p] * labels[p]) + b[p], ref.decision_function(K), atol=1e-4)
     one = solve_shared_grams(K[None], np.zeros(1, dtype=int), np.ones((1, 30)), np.ones((1, 30), bool))
     assert np.all(one[0] == 0) and one[1][0] == 1.0  # one label only: alpha 0, b = that label
+    # the problems on three threads (blocks of consecutive problems): the same numbers
+    many = np.concatenate([labels] * 5)
+    serial = solve_shared_grams(K[None], np.zeros(15, dtype=int), many, np.ones((15, 30), bool), tol=1e-6)
+    threads = solve_shared_grams(K[None], np.zeros(15, dtype=int), many, np.ones((15, 30), bool), tol=1e-6, threads=3)
+    np.testing.assert_array_equal(threads[0], serial[0])
+    np.testing.assert_array_equal(threads[1], serial[1])
 
 
 @pytest.mark.parametrize("name, importer, what", [

@@ -58,6 +58,7 @@ from viewsel_ros.evaluate.cv import (
     make_splits,
     mean_std,
     repeat_structure,
+    resolve_jobs,
     run_folds,
     view_scores,
 )
@@ -128,9 +129,13 @@ def _selector_inputs(pred_in: np.ndarray, dec_in: np.ndarray, y_loc: np.ndarray,
             "proba": proba_from_decisions(dec_in, a, b)}
 
 
-def _selector(selector_params: Mapping[str, Any] | None) -> ActiveSelector:
+def _selector(selector_params: Mapping[str, Any] | None, threads: int | None = None) -> ActiveSelector:
+    """The selector of ``selector_params``; its ``n_jobs`` defaults to ``threads``."""
+    p = dict(selector_params or {})
+    if threads is not None:
+        p.setdefault("n_jobs", threads)
     try:
-        return ActiveSelector(**dict(selector_params or {}))
+        return ActiveSelector(**p)
     except TypeError as exc:
         raise ConfigError("selector params", f"invalid ActiveSelector parameters: {exc}",
                           f"use {sorted(ActiveSelector().get_params())}") from None
@@ -179,7 +184,8 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
         params: SVM parameters (``C``, ``tol``, ``calibration``, ``calibration_folds``, ``random_state``),
             or forest parameters.
         selector_params: :class:`ActiveSelector` parameters.
-        n_jobs: views in parallel (threads; worker processes for the forest, see ``run_folds``).
+        n_jobs: views in parallel (threads; worker processes for the forest, see ``run_folds``), and
+            the selector's threads (its ``n_jobs``, unless ``selector_params`` sets it).
         progress: (forest) ``progress(done, total, text)`` after each view's forest.
 
     Returns:
@@ -220,7 +226,7 @@ def fit_active(X_det: np.ndarray, y: Any, *, X_iov: np.ndarray | None = None, fo
     pred_in, dec_in = _oof_arrays(splits, k, preds, decs, 0, loc, m)
     calib_dec = None if cal is None else _oof_arrays(cal, len(cal), preds, decs, len(splits), loc, m)[1][0]
     inp = _selector_inputs(pred_in, dec_in, y_idx, calib_dec)
-    sel = _selector(selector_params)
+    sel = _selector(selector_params, resolve_jobs(n_jobs))
     with one_blas_thread():
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=pred_in, oof_proba=inp["proba"])
     info = {"correct": majority_correct(inp["correct"]), "static_rank": inp["static_rank"], "calib_a": inp["calib_a"],
@@ -239,7 +245,7 @@ def _fit_active_forest(A: np.ndarray, Xi: np.ndarray, labels: np.ndarray, y_idx:
     _, _, extras = run_folds(A, labels, y_idx, int(y_idx.max()) + 1, [(every, every[:0])], decider,
                         [f"view {v}" for v in range(n)], None, "forest", n_jobs)
     inp = oob_inputs(np.stack([e["oob"][0] for e in extras], axis=1), y_idx)
-    sel = _selector(selector_params)
+    sel = _selector(selector_params, resolve_jobs(n_jobs))
     with one_blas_thread():
         sel.fit(Xi, inp["correct"], inp["static_rank"], y_idx=y_idx, oof_pred=inp["pred"], oof_proba=inp["proba"])
     info = {"correct": inp["correct"][0], "static_rank": inp["static_rank"], "folds": 0,
@@ -577,7 +583,9 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         progress: ``progress(done, total, text)`` after each view of the CV pass and each outer fold.
         n_jobs: parallel threads (forest: worker processes) for the per-view CV pass (None: min(2, CPUs)); the outer folds'
             selectors are fitted one after the other (their many small array operations hold
-            the GIL, so threads would only slow them down). Results do not depend on it.
+            the GIL, so threads would only slow them down), each with that many threads for its
+            fold Gram matrices and SVM duals (its ``n_jobs``, unless ``selector_params`` sets it).
+            Results do not depend on it.
         static_outputs: the ``(preds, decisions, extras)`` of a previous :func:`evaluate_static` on
             the same splits, seed, ``inner_repeats`` and detector parameters (its ``"_outputs"``):
             its fits are not repeated here. The forests of the outer folds are then not grown
@@ -715,8 +723,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         tr, te = outer[f]
         y_loc = y_idx[tr]
         inp, pred_in, proba_te = fold_inputs(f)
-        sel = _selector(selector_params).fit(Xi[tr], inp["correct"], inp["static_rank"], y_idx=y_loc,
-                                             oof_pred=pred_in, oof_proba=inp["proba"])
+        sel = _selector(selector_params, resolve_jobs(n_jobs))
+        sel.fit(Xi[tr], inp["correct"], inp["static_rank"], y_idx=y_loc, oof_pred=pred_in, oof_proba=inp["proba"])
         r = rep_of[f]
         rank = sel.rank(Xi[te, sel.iov_])
         pred_te = vp.pred[r, te].astype(np.intp)  # (t_te, n)
@@ -850,7 +858,8 @@ def evaluate_active(X_det: np.ndarray, y: Any, views: Sequence[str], splits: Spl
         "inner_folds": sorted({int(k) for k in inner_ks}),
         "inner_repeats": 0 if forest else int(inner_repeats),
         "correctness_from": "out-of-bag forest outputs" if forest else "inner cross-validation",
-        "selector": {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.get_params().items()},
+        "selector": {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.get_params().items()
+                     if k != "n_jobs"},  # the parameters that make the result
         "iov_features_separate": X_iov is not None,
         "calibration": held_out_calibration(
             y_idx, (conf["static"], static_pred), (conf["active"], active_pred),

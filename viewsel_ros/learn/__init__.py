@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import functools
 import importlib
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import AbstractContextManager
 from types import ModuleType
-from typing import Any
+from typing import Any, TypeVar
 
 from threadpoolctl import ThreadpoolController
 
@@ -35,3 +37,15 @@ def one_blas_thread() -> AbstractContextManager[Any]:
     about 1.5 % of a forest fit). Used wherever results must not depend on the thread count (the
     forest's Gram products) or the caller parallelises already (views in workers, folds in threads)."""
     return _blas_controller().limit(limits=1, user_api="blas")
+
+
+T = TypeVar("T")
+
+
+def thread_map(fn: Callable[..., T], threads: int, *args: Iterable[Any]) -> list[T]:
+    """``[fn(*a) for a in zip(*args)]``, on ``threads`` threads when that is > 1 (for work that
+    releases the GIL: the compiled kernels, one-thread BLAS products). Results in order."""
+    if threads <= 1:
+        return [fn(*a) for a in zip(*args)]
+    with ThreadPoolExecutor(max_workers=int(threads)) as pool:
+        return list(pool.map(fn, *args))

@@ -223,6 +223,9 @@ class ActiveSelector(BaseEstimator):
         stay_se: (``stay="auto"``) standard errors by which the static view's out-of-fold hits must
             beat Algorithm 2's for the selector to stay.
         random_state: seed of the error-estimate folds.
+        n_jobs: threads for the error estimate's fold Gram matrices and SVM duals (None: 1); the
+            result does not depend on it (set it from the caller's ``n_jobs`` when the selector is
+            fitted with BLAS on one thread, as the evaluation does).
 
     Attributes:
         n_views_, n_features_in_: n and the IOV feature dimension D.
@@ -255,7 +258,7 @@ class ActiveSelector(BaseEstimator):
                  error_repeats: int = 1, threshold: float | str = "auto",
                  threshold_grid: Sequence[float] = THRESHOLD_GRID, fusion: str = "logsum", score: str = "margin",
                  iov_criterion: str = "error", stay: float | str = "auto", stay_se: float = DEFAULT_STAY_SE,
-                 random_state: int | None = 0) -> None:
+                 random_state: int | None = 0, n_jobs: int | None = None) -> None:
         self.C = C
         self.tol = tol
         self.class_weight = class_weight
@@ -269,6 +272,7 @@ class ActiveSelector(BaseEstimator):
         self.stay = stay
         self.stay_se = stay_se
         self.random_state = random_state
+        self.n_jobs = n_jobs
 
     # -- fitting
     def _check_params(self) -> None:
@@ -307,6 +311,10 @@ class ActiveSelector(BaseEstimator):
                 not (np.isfinite(float(self.stay_se)) and float(self.stay_se) >= 0):
             raise ConfigError(f"{w}.stay_se", f"must be a finite number >= 0, got {self.stay_se!r}",
                               f"use e.g. stay_se={DEFAULT_STAY_SE}")
+        if self.n_jobs is not None and (isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, (int, np.integer))
+                                        or self.n_jobs < 1):
+            raise ConfigError(f"{w}.n_jobs", f"must be None or an integer >= 1, got {self.n_jobs!r}",
+                              "use n_jobs=None (one thread) or e.g. 2")
         g = np.asarray(self.threshold_grid, dtype=np.float64) if len(self.threshold_grid) else np.empty(0)
         if g.ndim != 1 or g.size == 0 or not np.isfinite(g).all():
             raise ConfigError(f"{w}.threshold_grid",
@@ -400,6 +408,7 @@ class ActiveSelector(BaseEstimator):
         m, n, _ = X.shape
         F = len(folds)
         R_e = F // k
+        threads = self._threads()
         ypm_all = np.where(lab, 1.0, -1.0)  # (m, n)
         nmax = max(tr.size for tr, _ in folds)
         # problems: one per (candidate, fold, view) whose fold-training labels hold both values
@@ -418,7 +427,7 @@ class ActiveSelector(BaseEstimator):
         for c0 in range(0, n, block):
             cs = np.arange(c0, min(n, c0 + block))
             nb = cs.size
-            Ktr_f, Kte_f = fold_grams_views(X[:, cs, :], folds)  # per fold: (nb, t, t), (nb, t_te, t)
+            Ktr_f, Kte_f = fold_grams_views(X[:, cs, :], folds, threads)  # per fold: (nb, t, t), (nb, t_te, t)
             if n_p:
                 Kb = np.zeros((nb, F, nmax, nmax))
                 for f, K in enumerate(Ktr_f):
@@ -427,7 +436,8 @@ class ActiveSelector(BaseEstimator):
                 ypm = np.tile(fold_y[fi, vi], (nb, 1))
                 alpha, b0 = solve_shared_grams(Kb.reshape(nb * F, nmax, nmax), kof, ypm,
                                                np.tile(fold_valid[fi], (nb, 1)), C=float(self.C),
-                                               tol=float(self.tol), balanced=self.class_weight == "balanced")
+                                               tol=float(self.tol), balanced=self.class_weight == "balanced",
+                                               threads=threads)
                 dual = (alpha * ypm).reshape(nb, n_p, nmax)
                 b0 = b0.reshape(nb, n_p)
             for f, (tr, te) in enumerate(folds):
@@ -438,6 +448,9 @@ class ActiveSelector(BaseEstimator):
                         dec[:, vi[sel]] = Kte_f[f][j] @ dual[j, sel, :tr.size].T + b0[j, sel]
                     out[c, f // k, te] = dec
         return out
+
+    def _threads(self) -> int:
+        return 1 if self.n_jobs is None else int(self.n_jobs)
 
     def _fit_iov_svms(self, Xc: np.ndarray, lab: np.ndarray, degenerate: np.ndarray) -> None:
         m, n = lab.shape
@@ -450,7 +463,7 @@ class ActiveSelector(BaseEstimator):
             ypm = np.where(lab[:, live].T, 1.0, -1.0)
             alpha, b0 = solve_shared_grams((Z @ Z.T)[None], np.zeros(live.size, dtype=np.intp), ypm,
                                            np.ones_like(ypm, dtype=bool), C=float(self.C), tol=float(self.tol),
-                                           balanced=self.class_weight == "balanced")
+                                           balanced=self.class_weight == "balanced", threads=self._threads())
             coef[live] = (alpha * ypm) @ Z
             intercept[live] = b0
         self.mean_ = mean

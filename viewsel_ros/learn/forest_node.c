@@ -38,6 +38,7 @@
 
 typedef struct {
     double *Kc, *Kp, *wn, *Kw, *y, *C, *a, *F;
+    double *diag; /* the SMO's scratch */
     Py_ssize_t *T;
     char *up, *low;
 } scratch;
@@ -116,7 +117,7 @@ static int fold_svm(Py_ssize_t n, const int64_t *fold, int64_t f, const double *
         for (Py_ssize_t v = 0; v < w; v++)
             Kpu[v] = Ki[s->T[v]];
     }
-    int stuck = !solve_one(s->Kp, w, s->y, s->C, s->a, s->F, tol, max_iter, s->up, s->low);
+    int stuck = !solve_one(s->Kp, w, s->y, s->C, s->a, s->F, tol, max_iter, s->up, s->low, s->diag);
     double b = -smo_rho(w, s->y, s->C, NULL, s->a, s->F);
     *bias = b;
     for (Py_ssize_t u = 0; u < w; u++) {
@@ -204,6 +205,7 @@ static PyObject *candidates(PyObject *self, PyObject *args)
     s.C = s.y + nn;
     s.a = s.C + nn;
     s.F = s.a + nn;
+    s.diag = s.F + nn;
     s.T = (Py_ssize_t *)(s.F + 3 * nn);
     s.up = (char *)(s.T + nn);
     s.low = s.up + nn;

@@ -37,7 +37,7 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 
 from viewsel_ros.errors import ConfigError, DataError
-from viewsel_ros.learn import compiled
+from viewsel_ros.learn import compiled, thread_map
 
 smo_loop = compiled("smo_loop", "the compiled SVM solver")
 
@@ -127,7 +127,7 @@ def balanced_C(ypm: np.ndarray, valid: np.ndarray, C: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- the solver
 def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np.ndarray,
-         tol: float, max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+         tol: float, max_iter: int | None = None, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Solve a batch of C-SVM duals (libsvm's SMO, second-order working set selection).
 
     Problem p: ``min 1/2 a^T Q a - sum(a)`` with ``Q_ij = y_i y_j K_ij``, ``0 <= a_i <= C_i``,
@@ -141,6 +141,8 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
         valid: (P, n) which entries are real trials.
         tol: stopping tolerance on the maximal KKT violation (libsvm's ``eps``).
         max_iter: iteration cap (default ``max(10000, 100 n)``).
+        threads: threads that solve the problems (in blocks of consecutive problems, each block on
+            one thread); the result does not depend on it.
 
     Returns:
         ``(alpha, b)``: (P, n) dual coefficients and (P,) intercepts; the decision function of
@@ -155,9 +157,17 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     F = yv.copy()  # F_t = -y_t * gradient_t = y_t - sum_s alpha_s y_s K_ts
     rho = np.empty(P)  # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval
     # the iterations and the bias run compiled (viewsel_ros/learn/smo_core.h, the GIL released), one problem after another
-    left = smo_loop.solve(K, np.ascontiguousarray(kof, dtype=np.int64), yv, np.ascontiguousarray(Cb, dtype=np.float64),
-                          np.ascontiguousarray(valid, dtype=np.uint8), alpha, F, rho, K.shape[0], P, n, float(tol),
-                          int(max_iter))
+    kof = np.ascontiguousarray(kof, dtype=np.int64)
+    Cb = np.ascontiguousarray(Cb, dtype=np.float64)
+    valid = np.ascontiguousarray(valid, dtype=np.uint8)
+
+    def block(a: int, b: int) -> int:
+        return smo_loop.solve(K, kof[a:b], yv[a:b], Cb[a:b], valid[a:b], alpha[a:b], F[a:b], rho[a:b], K.shape[0],
+                              b - a, n, float(tol), int(max_iter))
+
+    # blocks of consecutive problems (four per thread, so that one slow block does not keep the others waiting)
+    edges = np.linspace(0, P, min(P, 4 * threads if threads > 1 else 1) + 1).astype(int)
+    left = sum(thread_map(block, threads, edges[:-1].tolist(), edges[1:].tolist()))
     warn_unconverged(left, max_iter, tol)
     return alpha, -rho
 
@@ -390,7 +400,7 @@ def fold_grams(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]], gr
     return Ktr, Kte
 
 
-def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]]
+def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray]], threads: int = 1
                      ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Standardized fold Gram matrices of several feature sets at once (one per view).
 
@@ -401,6 +411,7 @@ def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray
     Args:
         X: (m, n, D) features of n views.
         folds: ``(train_idx, test_idx)`` pairs indexing the m rows.
+        threads: folds computed at once (each with the BLAS threads the caller allows).
 
     Returns:
         ``([Ktr], [Kte])``, one entry per fold: (n, n_train, n_train) and (n, n_test, n_train).
@@ -414,9 +425,8 @@ def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray
                         "stack the views' features")
     fl = _fold_index(folds, A.shape[0], "fold Gram matrices")
     V = np.ascontiguousarray(A.transpose(1, 0, 2))  # (n, m, D): one view's trials contiguous
-    Ktr: list[np.ndarray] = []
-    Kte: list[np.ndarray] = []
-    for tr, te in fl:
+
+    def grams(tr: np.ndarray, te: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Zt = V[:, tr, :]  # (n, t, D), a copy
         mean = Zt.mean(axis=1)
         Zt -= mean[:, None, :]
@@ -425,13 +435,14 @@ def fold_grams_views(X: np.ndarray, folds: Sequence[tuple[np.ndarray, np.ndarray
         Zt /= scale
         Zs = (V[:, te, :] - mean[:, None, :]) / scale
         ZtT = Zt.transpose(0, 2, 1)
-        Ktr.append(np.matmul(Zt, ZtT))
-        Kte.append(np.matmul(Zs, ZtT))
-    return Ktr, Kte
+        return np.matmul(Zt, ZtT), np.matmul(Zs, ZtT)
+
+    out = thread_map(grams, threads, [tr for tr, _ in fl], [te for _, te in fl])
+    return [k for k, _ in out], [k for _, k in out]
 
 
 def solve_shared_grams(K: np.ndarray, kof: np.ndarray, ypm: np.ndarray, valid: np.ndarray, *, C: float = 1.0,
-                       tol: float = 1e-3, balanced: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                       tol: float = 1e-3, balanced: bool = True, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Solve a batch of binary linear-SVM duals, several problems per Gram matrix.
 
     The solver both :class:`SVMDetector` and :func:`oof_decisions` use (libsvm's SMO, batched).
@@ -445,6 +456,7 @@ def solve_shared_grams(K: np.ndarray, kof: np.ndarray, ypm: np.ndarray, valid: n
         tol: solver tolerance.
         balanced: weigh the two sides equally in total (``class_weight="balanced"``); False gives
             every trial the weight C (a plain C-SVM).
+        threads: threads solving the problems (:func:`smo`; the result does not depend on it).
 
     Returns:
         ``(alpha, b)``: (P, n) dual coefficients (0 on padding) and (P,) intercepts; the decision of
@@ -456,7 +468,8 @@ def solve_shared_grams(K: np.ndarray, kof: np.ndarray, ypm: np.ndarray, valid: n
         Cb = balanced_C(ypm, valid, float(C))
     else:
         Cb = np.where(valid, float(C), 0.0)
-    return smo(np.asarray(K, dtype=np.float64), np.asarray(kof, dtype=np.intp), ypm, Cb, valid, float(tol))
+    return smo(np.asarray(K, dtype=np.float64), np.asarray(kof, dtype=np.intp), ypm, Cb, valid, float(tol),
+               threads=threads)
 
 
 # ----------------------------------------------------------------------------- calibration

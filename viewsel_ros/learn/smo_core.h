@@ -16,15 +16,17 @@
 static int in_up(double a, double c, double y) { return y > 0 ? a < c : a > 0; }
 static int in_low(double a, double c, double y) { return y > 0 ? a > 0 : a < c; }
 
-/* One problem to convergence (or max_iter steps); returns 1 if it converged. ``up``, ``low``: n
- * bytes of scratch (working-set membership, updated for the two entries a step moves). */
+/* One problem to convergence (or max_iter steps); returns 1 if it converged. Scratch: ``up``, ``low``
+ * (n bytes each: working-set membership, updated for the two entries a step moves) and ``diag`` (n
+ * doubles: K's diagonal, read contiguously by every step). */
 static int solve_one(const double *K, Py_ssize_t n, const double *y, const double *C, double *a,
-                     double *F, double tol, long max_iter, char *up, char *low)
+                     double *F, double tol, long max_iter, char *up, char *low, double *diag)
 {
     Py_ssize_t s;
     for (s = 0; s < n; s++) {
         up[s] = (char)in_up(a[s], C[s], y[s]);
         low[s] = (char)in_low(a[s], C[s], y[s]);
+        diag[s] = K[s * n + s];
     }
     /* i: the first largest F on I_up; Fmin: the smallest F on I_low (F is finite); after the first
      * step they are found in the same pass that updates F */
@@ -43,15 +45,15 @@ static int solve_one(const double *K, Py_ssize_t n, const double *y, const doubl
         if (i < 0 || Fmin == HUGE_VAL || !(Fi - Fmin >= tol))
             return 1;
         const double *Ki = K + i * n;
-        const double Kii = Ki[i];
+        const double Kii = diag[i];
         Py_ssize_t j = 0;
         double best = 0.0, quad_j = TAU;
         for (s = 0; s < n; s++) {
             double d = Fi - F[s];
-            if (!low[s] || !(d > 0))
+            if (!low[s] || !(d > 0)) /* so s != i */
                 continue;
-            double q = (Kii + K[s * n + s]) - 2.0 * Ki[s];
-            if (q <= 0 || s == i)
+            double q = (Kii + diag[s]) - 2.0 * Ki[s];
+            if (q <= 0)
                 q = TAU;
             double v = d * d;
             v /= q;

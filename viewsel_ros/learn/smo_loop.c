@@ -42,7 +42,7 @@ static PyObject *solve(PyObject *self, PyObject *args)
     double *a = v ? pybufs_get(&bs, oa, 1, P * n * 8, "alpha") : NULL;
     double *F = a ? pybufs_get(&bs, oF, 1, P * n * 8, "F") : NULL;
     double *rho = F ? pybufs_get(&bs, orho, 1, P * 8, "rho") : NULL;
-    char *scratch = NULL;
+    double *scratch = NULL; /* n doubles (K's diagonal), then 2n bytes (the working sets) */
     Py_ssize_t left = -1;
     if (rho == NULL)
         goto done;
@@ -52,7 +52,7 @@ static PyObject *solve(PyObject *self, PyObject *args)
             goto done;
         }
     }
-    scratch = PyMem_RawMalloc(2 * (size_t)(n > 0 ? n : 1));
+    scratch = PyMem_RawMalloc((sizeof(double) + 2) * (size_t)(n > 0 ? n : 1));
     if (scratch == NULL) {
         PyErr_NoMemory();
         goto done;
@@ -61,7 +61,7 @@ static PyObject *solve(PyObject *self, PyObject *args)
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t p = 0; p < P; p++) {
         left += !solve_one(K + kof[p] * n * n, n, y + p * n, C + p * n, a + p * n, F + p * n, tol, max_iter,
-                           scratch, scratch + n);
+                           (char *)(scratch + n), (char *)(scratch + n) + n, scratch);
         rho[p] = smo_rho(n, y + p * n, C + p * n, v + p * n, a + p * n, F + p * n);
     }
     Py_END_ALLOW_THREADS
