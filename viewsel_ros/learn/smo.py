@@ -156,7 +156,8 @@ def smo(K: np.ndarray, kof: np.ndarray, y: np.ndarray, Cb: np.ndarray, valid: np
     alpha = np.zeros((P, n))
     F = yv.copy()  # F_t = -y_t * gradient_t = y_t - sum_s alpha_s y_s K_ts
     rho = np.empty(P)  # libsvm's rho: mean of y*grad over free vectors, else the middle of the feasible interval
-    # the iterations and the bias run compiled (viewsel_ros/learn/smo_core.h, the GIL released), one problem after another
+    # the iterations and the bias run compiled (viewsel_ros/learn/smo_core.h, the GIL released), one problem after
+    # another within a block
     kof = np.ascontiguousarray(kof, dtype=np.int64)
     Cb = np.ascontiguousarray(Cb, dtype=np.float64)
     valid = np.ascontiguousarray(valid, dtype=np.uint8)
