@@ -222,7 +222,7 @@ class ForestMaps:
         if np.ndim(X) in (1, 3):
             raise DataError(where, "got the map of a single image", "pass (m, C, S, S) maps of m >= 4 trials")
         m, C, S, _ = F.shape
-        self.n_channels, self.grid_size, self.max_gram_mb = int(C), int(S), float(max_gram_mb)
+        self.n_channels, self.grid_size = int(C), int(S)
         Fl = np.ascontiguousarray(F.transpose(0, 2, 3, 1), dtype=np.float64)  # (m, S, S, C), one copy
         # raw maps' integral images: the stored coefficients act on raw region means
         self.II = integral_maps(Fl.transpose(0, 3, 1, 2))
@@ -234,7 +234,7 @@ class ForestMaps:
         X2 -= X2.mean(axis=0)
         cells = X2.astype(np.float32)
         del X2, Fl
-        if gram_bytes(m, S) <= self.max_gram_mb * 2**20:
+        if gram_bytes(m, S) <= float(max_gram_mb) * 2**20:
             # BLAS on one thread: the products round the same way whatever threads the caller allows
             with one_blas_thread():
                 self.K: np.ndarray | None = _rect_grams(cells, S)
@@ -651,7 +651,8 @@ class DiscriminativeForest(ClassifierMixin, BaseEstimator):
 
         Args:
             X: one view's feature maps, (m, C, S, S) or flattened (m, C*S*S) (see module doc), or
-                their :class:`ForestMaps` (or a part of them, :meth:`ForestMaps.take`).
+                their :class:`ForestMaps` (or a part of them, :meth:`ForestMaps.take`), which were
+                prepared with their own ``max_gram_mb``.
             y: (m,) class names.
 
         Returns:
