@@ -202,6 +202,8 @@ def test_bad_inputs_are_named() -> None:
         evaluate_static(X, y, ["a", "b", "c"], folds=5, repeats=1, detector="forest9")
     with pytest.raises(ConfigError, match=r"unknown SVM parameter\(s\) \['gamma'\]"):
         evaluate_static(X, y, ["a", "b", "c"], folds=5, repeats=1, params={"gamma": 1})
+    with pytest.raises(ConfigError, match=r"n_jobs: must be None or an integer >= 1, got 0.*use None \(auto\) or 1"):
+        evaluate_static(X, y, ["a", "b", "c"], folds=5, repeats=1, n_jobs=0)
     with pytest.raises(DataError, match="class 'fail' has 2 trials"):
         evaluate_static(X[:22], np.array(["fail"] * 2 + ["success"] * 20), ["a", "b", "c"], folds=5)
 

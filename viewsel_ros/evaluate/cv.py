@@ -22,7 +22,7 @@ import numpy as np
 from sklearn.model_selection import RepeatedStratifiedKFold
 
 from viewsel_ros.errors import ConfigError, DataError
-from viewsel_ros.learn import one_blas_thread
+from viewsel_ros.learn import check_jobs, one_blas_thread
 from viewsel_ros.progress import Progress
 from viewsel_ros.evaluate.deciders import (
     detector_tag,
@@ -239,10 +239,9 @@ def check_features(X: Any, m: int | None = None, views: Sequence[str] | None = N
 
 
 def resolve_jobs(n_jobs: int | None) -> int:
+    check_jobs(n_jobs, "n_jobs", "use None (auto) or 1")
     if n_jobs is None:
         return max(1, min(2, os.cpu_count() or 1))
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1:
-        raise ConfigError("n_jobs", f"must be an integer >= 1 or None, got {n_jobs!r}", "use None (auto) or 1")
     return int(n_jobs)
 
 

@@ -10,7 +10,11 @@ from contextlib import AbstractContextManager
 from types import ModuleType
 from typing import Any, TypeVar
 
+import numpy as np
+
 from threadpoolctl import ThreadpoolController
+
+from viewsel_ros.errors import ConfigError
 
 
 def compiled(name: str, what: str) -> ModuleType:
@@ -40,6 +44,12 @@ def one_blas_thread() -> AbstractContextManager[Any]:
 
 
 T = TypeVar("T")
+
+
+def check_jobs(n_jobs: Any, where: str, fix: str) -> None:
+    """The one rule for an ``n_jobs`` setting: None or an integer >= 1 (ConfigError at ``where``)."""
+    if n_jobs is not None and (isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1):
+        raise ConfigError(where, f"must be None or an integer >= 1, got {n_jobs!r}", fix)
 
 
 def thread_map(fn: Callable[..., T], threads: int, *args: Iterable[Any]) -> list[T]:

@@ -19,6 +19,7 @@ from sklearn.base import BaseEstimator
 from sklearn.model_selection import RepeatedKFold
 
 from viewsel_ros.errors import BundleError, ConfigError, DataError
+from viewsel_ros.learn import check_jobs
 from viewsel_ros.learn.mode import paired_gain
 from viewsel_ros.learn.smo import fold_grams_views, platt, solve_shared_grams, standardize_stats
 from viewsel_ros.runtime.active import (
@@ -311,10 +312,7 @@ class ActiveSelector(BaseEstimator):
                 not (np.isfinite(float(self.stay_se)) and float(self.stay_se) >= 0):
             raise ConfigError(f"{w}.stay_se", f"must be a finite number >= 0, got {self.stay_se!r}",
                               f"use e.g. stay_se={DEFAULT_STAY_SE}")
-        if self.n_jobs is not None and (isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, (int, np.integer))
-                                        or self.n_jobs < 1):
-            raise ConfigError(f"{w}.n_jobs", f"must be None or an integer >= 1, got {self.n_jobs!r}",
-                              "use n_jobs=None (one thread) or e.g. 2")
+        check_jobs(self.n_jobs, f"{w}.n_jobs", "use n_jobs=None (one thread) or e.g. 2")
         g = np.asarray(self.threshold_grid, dtype=np.float64) if len(self.threshold_grid) else np.empty(0)
         if g.ndim != 1 or g.size == 0 or not np.isfinite(g).all():
             raise ConfigError(f"{w}.threshold_grid",
